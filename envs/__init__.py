@@ -1,0 +1,1 @@
+"""Pure-JAX vectorized environments: Grid World and the MJX lidar robot."""

@@ -1,0 +1,1 @@
+"""SS-PER-DQN in JAX: replay, networks, losses, trainer, evaluation."""
