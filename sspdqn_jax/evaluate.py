@@ -1,0 +1,179 @@
+"""Greedy evaluation (section 3.3), the convergence rule, reward slopes (section 3.4) and statistics.
+
+Device-side pieces are pure and vmappable (`make_evaluate`); the statistics are small NumPy/SciPy functions
+over the per-episode metrics that the trainer writes, so `sspdqn_jax.report` can recompute every table from
+saved files.
+"""
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy import stats as sps
+
+
+def _default_position(state) -> jax.Array:
+    for name in ("pos", "robot_pos", "xy"):
+        if hasattr(state, name):
+            return jnp.asarray(getattr(state, name), jnp.float32)
+    raise AttributeError("env state has no position field (pos / robot_pos / xy); pass position_fn")
+
+
+def make_evaluate(
+    env,
+    network,
+    n_episodes: int = 200,
+    max_steps: int = 500,
+    record_path: bool = False,
+    position_fn: Callable[[Any], jax.Array] | None = None,
+):
+    """`evaluate(params, env_params, key) -> dict` of per-episode arrays over `n_episodes` greedy episodes.
+
+    The test episodes depend only on `key` and the env params (not on the agent), so every agent evaluated with
+    the same key and env settings meets the same test set: comparisons between variants are paired. When the env
+    has a map bank (Grid World), the test set is a bank regenerated from `key` (with `fixed_map` on, the map is
+    kept and only start and goal change) and episode i starts from bank entry i.
+
+    Returned keys: success, collision, length (actions taken), optimal_steps, and `path` f32[n, max_steps+1, 2]
+    when `record_path` (positions, held after the episode ends).
+    """
+    if n_episodes < 1 or max_steps < 1:
+        raise ValueError(f"n_episodes={n_episodes} and max_steps={max_steps} must be >= 1")
+    pos_fn = position_fn or _default_position
+    has_bank = hasattr(env, "refresh_bank") and hasattr(env, "reset_to")
+
+    def one_episode(params, env_params, i, key):
+        k_reset, k_steps = jax.random.split(key)
+        if has_bank:
+            obs, state = env.reset_to(env_params, i)
+        else:
+            obs, state = env.reset(k_reset, env_params)
+        p0 = pos_fn(state)
+
+        def body(carry, k):
+            obs, state, alive, length, success, collision, opt = carry
+            a = jnp.argmax(network.apply(params, obs)).astype(jnp.int32)
+            obs2, state2, _, term, trunc, info = env.step(k, state, a, env_params)
+            done = term | trunc
+            new = (
+                obs2,
+                state2,
+                alive & ~done,
+                length + alive.astype(jnp.int32),
+                success | (alive & info["success"]),
+                collision | (alive & info["collision"]),
+                jnp.where(alive, info["optimal_steps"].astype(jnp.float32), opt),
+            )
+            # the position while alive; after the end, hold the last one (the auto-reset moved the robot)
+            return new, jnp.where(alive & ~done, pos_fn(state2), jnp.full_like(p0, jnp.nan))
+
+        init = (obs, state, jnp.bool_(True), jnp.int32(0), jnp.bool_(False), jnp.bool_(False), jnp.float32(0))
+        (_, _, _, length, success, collision, opt), path = jax.lax.scan(
+            body, init, jax.random.split(k_steps, max_steps)
+        )
+        out = dict(success=success, collision=collision, length=length, optimal_steps=opt)
+        if record_path:
+            out["path"] = jnp.concatenate([p0[None], path], axis=0)
+        return out
+
+    def evaluate(params, env_params, key) -> dict:
+        k_bank, k_eps = jax.random.split(key)
+        if has_bank:
+            env_params = env.refresh_bank(k_bank, env_params)
+        idx = jnp.arange(n_episodes)
+        return jax.vmap(one_episode, in_axes=(None, None, 0, 0))(
+            params, env_params, idx, jax.random.split(k_eps, n_episodes)
+        )
+
+    return evaluate
+
+
+def summarize_eval(ev: dict) -> dict:
+    """Success rate, mean path length over successes, path/optimal ratio and SPL, from per-episode arrays."""
+    success = np.asarray(ev["success"], bool)
+    length = np.asarray(ev["length"], np.float64)
+    opt = np.asarray(ev["optimal_steps"], np.float64)
+    spl = np.where(success, opt / np.maximum(np.maximum(length, opt), 1e-9), 0.0)
+    return {
+        "success_rate": float(success.mean()),
+        "collision_rate": float(np.asarray(ev["collision"], bool).mean()),
+        "path_length": float(length[success].mean()) if success.any() else float("nan"),
+        "path_ratio": float((length[success] / np.maximum(opt[success], 1e-9)).mean())
+        if success.any()
+        else float("nan"),
+        "spl": float(spl.mean()),
+    }
+
+
+def decision_latency_ms(network, params, example_obs, n: int = 500, warmup: int = 20) -> float:
+    """Mean wall-clock of one jitted greedy action at batch 1 (dispatch included), after warm-up."""
+    act = jax.jit(lambda p, o: jnp.argmax(network.apply(p, o), axis=-1))
+    obs = jax.tree.map(lambda x: jnp.asarray(x)[None], example_obs)
+    for _ in range(warmup):
+        act(params, obs).block_until_ready()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        act(params, obs).block_until_ready()
+    return (time.perf_counter() - t0) / n * 1e3
+
+
+def moving_average(x: Sequence[float], window: int = 20) -> np.ndarray:
+    """Trailing mean over the last `window` episodes (shorter at the start), like the paper's 20-episode curve."""
+    x = np.asarray(x, np.float64)
+    c = np.cumsum(np.insert(x, 0, 0.0))
+    n = np.arange(1, len(x) + 1)
+    lo = np.maximum(n - window, 0)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def convergence_episode(returns: Sequence[float], window: int = 20, tail: float = 0.1, frac: float = 0.9) -> int:
+    """First episode (1-based) from which the `window`-episode moving average stays at or above
+    start + frac * (plateau - start) for the rest of training.
+
+    plateau = mean of the moving average over the last `tail` fraction of episodes; start = the moving average
+    at episode `window`. With no improvement (plateau <= start) the curve is flat from the start: 1.
+    The rule is deterministic and uses only the saved per-episode returns (docs/paper-notes.md).
+    """
+    ma = moving_average(returns, window)
+    n = len(ma)
+    if n == 0:
+        raise ValueError("returns is empty")
+    k = max(1, int(round(tail * n)))
+    plateau = ma[-k:].mean()
+    start = ma[min(window, n) - 1]
+    if plateau <= start:
+        return 1
+    level = start + frac * (plateau - start)
+    below = np.nonzero(ma < level)[0]
+    return int(below[-1] + 2) if below.size else 1
+
+
+def reward_slope(returns: Sequence[float], start: int, stop: int) -> float:
+    """Least-squares slope (reward units per episode) of the per-episode return over episodes [start, stop)."""
+    y = np.asarray(returns, np.float64)[start:stop]
+    if len(y) < 2:
+        return float("nan")
+    return float(np.polyfit(np.arange(len(y)), y, 1)[0])
+
+
+def phase_slopes(returns: Sequence[float], split: float = 0.4) -> tuple[float, float]:
+    """Early and late reward slopes; `split` 0.4 is the paper's episodes 1-400 / 401-1000 at 1,000 episodes."""
+    n = len(returns)
+    cut = int(round(split * n))
+    return reward_slope(returns, 0, cut), reward_slope(returns, cut, n)
+
+
+def welch_t(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+    """Welch's two-tailed t-test (unequal variances): (t, p). NaN when either side has < 2 finite values."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if len(a) < 2 or len(b) < 2:
+        return float("nan"), float("nan")
+    if np.std(a) == 0 and np.std(b) == 0:
+        return (0.0, 1.0) if np.mean(a) == np.mean(b) else (float("inf"), 0.0)
+    r = sps.ttest_ind(a, b, equal_var=False)
+    return float(r.statistic), float(r.pvalue)
