@@ -1,0 +1,453 @@
+"""Grid World of the SS-PER-DQN paper (sec. 2.1, 3.1): pure JAX, gymnax-1.0 style, no hidden state.
+
+A robot on a `size x size` grid with 8 headings (45 degrees apart) and three actions (forward, turn +45,
+turn -45) must reach a goal cell without touching an obstacle. Episodes come from a bank of pre-generated,
+provably solvable (map, start, goal, start heading, optimal_steps) entries held in the params pytree, so a
+reset is a gather and an auto-reset under `vmap` costs almost nothing. Design: docs/grid_world.md; readings
+of the paper: docs/paper-notes.md, "Environment: Grid World".
+"""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+FORWARD, TURN_RIGHT, TURN_LEFT = 0, 1, 2
+NUM_HEADINGS = 8
+TURN_DEG = 45.0
+REWARD_MODES = ("shaped", "sparse")
+# Heading h points at angle h * 45 degrees in the (x = col, y = row) frame, y pointing down as imshow draws
+# it, so +45 degrees (TURN_RIGHT) is clockwise on screen. DIRS[h] = (d_row, d_col).
+DIRS = np.array([(0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)], np.int32)
+_INF = np.iinfo(np.int32).max // 2
+
+
+@struct.dataclass
+class Bank:
+    """Pre-generated solvable episodes, leading axis = entry (its length is the bank size)."""
+
+    obstacles: jax.Array  # bool[N, H, W]
+    start: jax.Array  # int32[N, 2] (row, col)
+    goal: jax.Array  # int32[N, 2] (row, col)
+    heading: jax.Array  # int32[N] start heading in 0..7
+    optimal_steps: jax.Array  # int32[N] fewest actions start -> goal under the motion model
+    fallback: jax.Array  # bool[N] entry built by the solvability fallback (docs/grid_world.md)
+
+
+@struct.dataclass
+class EnvParams:
+    """Traced parameters (every leaf an array, so sweeps vmap over them). Build with `make_params`."""
+
+    obstacle_density: jax.Array  # f32, fraction of cells that are obstacles, in [0, 0.9)
+    fixed_map: jax.Array  # bool, all bank entries share one map (start / goal still random)
+    max_steps: jax.Array  # int32, truncation horizon
+    shaped: jax.Array  # f32 0/1: 1 = eq. (1) shaped reward, 0 = sparse
+    r_goal: jax.Array  # f32
+    r_collision: jax.Array  # f32
+    lambda1: jax.Array  # f32, progress scale
+    lambda2: jax.Array  # f32, heading-change penalty
+    theta_max: jax.Array  # f32 degrees: a heading change larger than this is penalised by lambda2
+    c_step: jax.Array  # f32, per non-terminal step penalty
+    min_goal_distance: jax.Array  # f32, Euclidean start-goal distance (cells) of generated entries
+    occlusion: jax.Array  # f32 0/1: 1 = cells hidden behind obstacles read 0 in the depth image
+    bank: Bank
+
+
+@struct.dataclass
+class EnvState:
+    obstacles: jax.Array  # bool[H, W]
+    pos: jax.Array  # int32[2] (row, col)
+    heading: jax.Array  # int32, 0..7
+    goal: jax.Array  # int32[2]
+    start: jax.Array  # int32[2]
+    time: jax.Array  # int32, actions taken in this episode
+    optimal_steps: jax.Array  # int32, of this episode
+
+
+def _shift(x: jax.Array, dr: int, dc: int, fill: bool) -> jax.Array:
+    """out[..., r + dr, c + dc] = x[..., r, c] (static |dr|, |dc| <= 1), `fill` where nothing lands."""
+    h, w = x.shape[-2:]
+    pad = jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(1, 1), (1, 1)], constant_values=fill)
+    return pad[..., 1 - dr : 1 - dr + h, 1 - dc : 1 - dc + w]
+
+
+def can_move(obstacles: jax.Array) -> jax.Array:
+    """bool[8, H, W]: moving forward from cell (r, c) with heading h is legal (not a collision).
+
+    Illegal: target off the map or an obstacle, or (diagonal headings) either orthogonal neighbour shared by
+    the two cells is an obstacle: no corner cutting, the robot has a body.
+    """
+    occ = jnp.asarray(obstacles, bool)
+    moves = []
+    for dr, dc in DIRS:
+        ok = ~_shift(occ, -dr, -dc, True)  # cell (r, c) sees whether (r + dr, c + dc) is occupied
+        if dr != 0 and dc != 0:
+            ok = ok & ~_shift(occ, -dr, 0, True) & ~_shift(occ, 0, -dc, True)
+        moves.append(ok)
+    return jnp.stack(moves)
+
+
+def bfs_distances(obstacles: jax.Array, start: jax.Array, heading: jax.Array) -> jax.Array:
+    """int32[8, H, W]: fewest actions from (start, heading) to each (heading, cell); huge if unreachable."""
+    legal = can_move(obstacles)
+    h, w = obstacles.shape
+    frontier = jnp.zeros((NUM_HEADINGS, h, w), bool).at[heading, start[0], start[1]].set(True)
+    dist = jnp.where(frontier, 0, _INF).astype(jnp.int32)
+
+    def expand(f):
+        fwd = jnp.stack([_shift(f[i] & legal[i], int(dr), int(dc), False) for i, (dr, dc) in enumerate(DIRS)])
+        return fwd | jnp.roll(f, 1, axis=0) | jnp.roll(f, -1, axis=0)
+
+    def body(carry):
+        frontier, dist, k = carry
+        new = expand(frontier) & (dist == _INF)
+        return new, jnp.where(new, k + 1, dist), k + 1
+
+    def cond(carry):
+        frontier, _, k = carry
+        return jnp.any(frontier) & (k < NUM_HEADINGS * h * w)
+
+    _, dist, _ = jax.lax.while_loop(cond, body, (frontier, dist, jnp.int32(0)))
+    return dist
+
+
+def _categorical_cell(key: jax.Array, mask: jax.Array) -> jax.Array:
+    """A uniformly random True cell of bool[H, W] `mask` as int32[2] (meaningless if mask is empty)."""
+    flat = jax.random.categorical(key, jnp.where(mask.ravel(), 0.0, -jnp.inf))
+    return jnp.stack([flat // mask.shape[1], flat % mask.shape[1]]).astype(jnp.int32)
+
+
+def sample_map(key: jax.Array, density: jax.Array, size: int) -> jax.Array:
+    """bool[size, size] with exactly round(density * size**2) obstacles at uniformly random cells."""
+    ranks = jnp.argsort(jnp.argsort(jax.random.uniform(key, (size * size,))))
+    return (ranks < jnp.round(density * size * size)).reshape(size, size)
+
+
+def sample_episode(key: jax.Array, obstacles: jax.Array, min_dist: jax.Array):
+    """Random free start and heading, goal uniform among free cells reachable from the start at least
+    `min_dist` away. Returns (start, goal, heading, optimal_steps, ok); ok False when no such goal exists."""
+    k_start, k_head, k_goal = jax.random.split(key, 3)
+    h, w = obstacles.shape
+    start = _categorical_cell(k_start, ~obstacles)
+    heading = jax.random.randint(k_head, (), 0, NUM_HEADINGS, jnp.int32)
+    cell_dist = bfs_distances(obstacles, start, heading).min(axis=0)
+    rows, cols = jnp.mgrid[:h, :w]
+    euclid = jnp.sqrt(((rows - start[0]) ** 2 + (cols - start[1]) ** 2).astype(jnp.float32))
+    candidates = (cell_dist < _INF) & (euclid >= min_dist) & (euclid > 0)
+    goal = _categorical_cell(k_goal, candidates)
+    return start, goal, heading, cell_dist[goal[0], goal[1]], jnp.any(candidates)
+
+
+class GridWorld:
+    """Grid World env. Constructor arguments are static (they fix array shapes and compiled control flow).
+
+    Args:
+      size: grid side in cells (paper: 20), >= 5.
+      view_size: side of the egocentric depth patch (odd, 3..31); `image` is f32[view_size, view_size, 2].
+      bank_size: entries generated by `make_params` / `refresh_bank`.
+      max_attempts: map / start resamplings per bank entry before the solvability fallback.
+    """
+
+    num_actions = 3
+
+    def __init__(self, size: int = 20, view_size: int = 7, bank_size: int = 1024, max_attempts: int = 16):
+        if not isinstance(size, int) or size < 5:
+            raise ValueError(f"size must be an int >= 5, got {size!r}")
+        if not isinstance(view_size, int) or view_size % 2 == 0 or not 3 <= view_size <= 31:
+            raise ValueError(f"view_size must be an odd int in [3, 31], got {view_size!r}")
+        if not isinstance(bank_size, int) or bank_size < 1:
+            raise ValueError(f"bank_size must be an int >= 1, got {bank_size!r}")
+        if not isinstance(max_attempts, int) or max_attempts < 1:
+            raise ValueError(f"max_attempts must be an int >= 1, got {max_attempts!r}")
+        self.size, self.view_size, self.bank_size, self.max_attempts = (
+            size,
+            view_size,
+            bank_size,
+            max_attempts,
+        )
+        self._offsets, self._occluders, self._depth = _sensor_tables(view_size)
+        self._generate_bank_jit = jax.jit(self._generate_bank)
+        self._optimal_steps_jit = jax.jit(
+            jax.vmap(lambda o, s, g, h: bfs_distances(o, s, h).min(0)[g[0], g[1]])
+        )
+
+    # ----- parameters -----------------------------------------------------------------------------------
+    @property
+    def default_params(self) -> EnvParams:
+        """`make_params()`: paper constants, bank from seed 0 (sweeps call `refresh_bank` with their key)."""
+        return self.make_params()
+
+    def _validated(
+        self,
+        obstacle_density: float = 0.2,
+        fixed_map: bool = False,
+        max_steps: int = 500,
+        reward_mode: str = "shaped",
+        r_goal: float = 10.0,
+        r_collision: float = -10.0,
+        lambda1: float = 1.0,
+        lambda2: float = 0.5,
+        theta_max: float = 30.0,
+        c_step: float = 0.01,
+        min_goal_distance: float | None = None,
+        occlusion: bool = True,
+    ) -> dict:
+        if reward_mode not in REWARD_MODES:
+            raise ValueError(f"reward_mode must be one of {REWARD_MODES}, got {reward_mode!r}")
+        density = float(obstacle_density)
+        if not 0.0 <= density < 0.9:
+            raise ValueError(f"obstacle_density must be in [0, 0.9), got {density}")
+        if int(max_steps) != max_steps or max_steps < 1:
+            raise ValueError(f"max_steps must be an int >= 1, got {max_steps!r}")
+        for name, value in (("r_goal", r_goal), ("r_collision", r_collision)):
+            if not math.isfinite(float(value)):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        for name, value in (("lambda1", lambda1), ("lambda2", lambda2), ("c_step", c_step)):
+            if not (math.isfinite(float(value)) and float(value) >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not 0.0 <= float(theta_max) <= 180.0:
+            raise ValueError(f"theta_max must be in [0, 180] degrees, got {theta_max!r}")
+        limit = (self.size - 1) / math.sqrt(2.0)  # every cell has a cell this far away on an empty map
+        min_goal_distance = self.size / 2 if min_goal_distance is None else float(min_goal_distance)
+        if not 0.0 <= min_goal_distance <= limit:
+            raise ValueError(f"min_goal_distance must be in [0, {limit:.3f}] for size {self.size}")
+        f32 = lambda v: jnp.asarray(float(v), jnp.float32)
+        return dict(
+            obstacle_density=f32(density),
+            fixed_map=jnp.asarray(bool(fixed_map)),
+            max_steps=jnp.asarray(int(max_steps), jnp.int32),
+            shaped=f32(reward_mode == "shaped"),
+            r_goal=f32(r_goal),
+            r_collision=f32(r_collision),
+            lambda1=f32(lambda1),
+            lambda2=f32(lambda2),
+            theta_max=f32(theta_max),
+            c_step=f32(c_step),
+            min_goal_distance=f32(min_goal_distance),
+            occlusion=f32(bool(occlusion)),
+        )
+
+    def make_params(self, key: jax.Array | None = None, **overrides) -> EnvParams:
+        """Validated params with a freshly generated bank (from `key`, seed 0 if None).
+
+        Overrides: obstacle_density, fixed_map, max_steps, reward_mode ("shaped" | "sparse"), r_goal,
+        r_collision, lambda1, lambda2, theta_max (degrees), c_step, min_goal_distance (default size / 2),
+        occlusion. Raises ValueError naming the field and its allowed range, before anything is traced.
+        """
+        fields = self._validated(**overrides)
+        key = jax.random.key(0) if key is None else key
+        bank = self._generate_bank_jit(
+            key, fields["obstacle_density"], fields["fixed_map"], fields["min_goal_distance"]
+        )
+        return EnvParams(**fields, bank=bank)
+
+    def refresh_bank(self, key: jax.Array, params: EnvParams) -> EnvParams:
+        """New bank (`bank_size` entries) drawn with `key`; jittable and vmappable over (key, params)."""
+        bank = self._generate_bank(key, params.obstacle_density, params.fixed_map, params.min_goal_distance)
+        return params.replace(bank=bank)
+
+    def bank_from_maps(self, obstacles, starts, goals, headings, **overrides) -> EnvParams:
+        """Params whose bank holds hand-made episodes (tests, evaluation on one fixed map, figures).
+
+        obstacles: bool[H, W] (shared) or bool[N, H, W]; starts, goals: int[N, 2] (row, col); headings:
+        int[N].
+        optimal_steps are computed by BFS; an unsolvable entry raises ValueError.
+        """
+        fields = self._validated(**overrides)
+        starts = np.asarray(starts, np.int32).reshape(-1, 2)
+        n = starts.shape[0]
+        goals = np.asarray(goals, np.int32).reshape(-1, 2)
+        headings = np.asarray(headings, np.int32).reshape(-1)
+        obstacles = np.asarray(obstacles, bool)
+        obstacles = (
+            np.broadcast_to(obstacles, (n, *obstacles.shape[-2:])) if obstacles.ndim == 2 else obstacles
+        )
+        if obstacles.shape != (n, self.size, self.size) or goals.shape != (n, 2) or headings.shape != (n,):
+            raise ValueError(
+                f"obstacles must be [{self.size}, {self.size}] or [N, {self.size}, {self.size}], starts and "
+                f"goals [N, 2], headings [N]; got {obstacles.shape}, {starts.shape}, {goals.shape}, "
+                f"{headings.shape}"
+            )
+        for name, cells in (("starts", starts), ("goals", goals)):
+            if cells.min() < 0 or cells.max() >= self.size:
+                raise ValueError(f"{name} must lie in [0, {self.size - 1}]")
+            if obstacles[np.arange(n), cells[:, 0], cells[:, 1]].any():
+                raise ValueError(f"{name} must be free cells")
+        if headings.min() < 0 or headings.max() >= NUM_HEADINGS:
+            raise ValueError(f"headings must be in [0, {NUM_HEADINGS - 1}]")
+        if (starts == goals).all(axis=1).any():
+            raise ValueError("goals must differ from starts")
+        optimal = np.asarray(self._optimal_steps_jit(obstacles, starts, goals, headings))
+        if (optimal >= _INF).any():
+            raise ValueError(f"entries {np.flatnonzero(optimal >= _INF).tolist()} are unsolvable")
+        bank = Bank(
+            obstacles=jnp.asarray(obstacles),
+            start=jnp.asarray(starts),
+            goal=jnp.asarray(goals),
+            heading=jnp.asarray(headings),
+            optimal_steps=jnp.asarray(optimal),
+            fallback=jnp.zeros(n, bool),
+        )
+        return EnvParams(**fields, bank=bank)
+
+    # ----- bank generation ----------------------------------------------------------------------------
+    def _make_entry(self, key, density, fixed, min_dist, shared_map, shared: Bank | None) -> Bank:
+        """One bank entry. Attempts 0..A-1: fresh map (or `shared_map` when fixed) and start; attempt A (the
+        fallback): an empty map, or for a fixed map one more start on it and then the shared entry itself."""
+        s, a = self.size, self.max_attempts
+
+        def body(carry):
+            key, i, _ = carry
+            key, k_map, k_ep = jax.random.split(key, 3)
+            own = jnp.where(i >= a, False, sample_map(k_map, density, s))
+            obstacles = jnp.where(fixed, shared_map, own)
+            start, goal, heading, opt, ok = sample_episode(k_ep, obstacles, min_dist)
+            return key, i + 1, (obstacles, start, goal, heading, opt, ok)
+
+        zeros2 = jnp.zeros(2, jnp.int32)
+        init = (jnp.zeros((s, s), bool), zeros2, zeros2, jnp.int32(0), jnp.int32(0), jnp.array(False))
+        _, i, (obstacles, start, goal, heading, opt, ok) = jax.lax.while_loop(
+            lambda c: ~c[2][-1] & (c[1] <= a), body, (key, jnp.int32(0), init)
+        )
+        entry = Bank(obstacles, start, goal, heading, opt, fallback=i > a)
+        if shared is not None:
+            entry = jax.tree.map(
+                lambda x, y: jnp.where(ok, x, y), entry, shared.replace(fallback=jnp.array(True))
+            )
+        return entry
+
+    def _generate_bank(self, key, density, fixed, min_dist) -> Bank:
+        k_shared, k_entries = jax.random.split(key)
+        empty = jnp.zeros((self.size, self.size), bool)
+        shared = self._make_entry(k_shared, density, jnp.array(False), min_dist, empty, None)
+        keys = jax.random.split(k_entries, self.bank_size)
+        return jax.vmap(lambda k: self._make_entry(k, density, fixed, min_dist, shared.obstacles, shared))(
+            keys
+        )
+
+    # ----- dynamics --------------------------------------------------------------------------------------
+    def reset_to(self, params: EnvParams, index) -> tuple[dict, EnvState]:
+        """Deterministic episode from bank entry `index`."""
+        b = params.bank
+        state = EnvState(
+            obstacles=b.obstacles[index],
+            pos=b.start[index],
+            heading=b.heading[index],
+            goal=b.goal[index],
+            start=b.start[index],
+            time=jnp.int32(0),
+            optimal_steps=b.optimal_steps[index],
+        )
+        return self.get_obs(state, params), state
+
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[dict, EnvState]:
+        """Episode from a uniformly random bank entry (a gather: cheap inside a vmapped auto-reset)."""
+        return self.reset_to(params, jax.random.randint(key, (), 0, params.bank.start.shape[0]))
+
+    def step_env(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
+        """One transition without auto-reset (deterministic; `key` unused, kept for the gymnax signature)."""
+        del key
+        d = jnp.asarray(DIRS)[state.heading]
+        occ = lambda rc: jnp.where(
+            jnp.all((rc >= 0) & (rc < self.size)),
+            state.obstacles[rc[0].clip(0, self.size - 1), rc[1].clip(0, self.size - 1)],
+            True,
+        )
+        target = state.pos + d
+        diagonal = jnp.all(d != 0)
+        blocked = occ(target) | (
+            diagonal & (occ(state.pos + d * jnp.array([1, 0])) | occ(state.pos + d * jnp.array([0, 1])))
+        )
+        forward = action == FORWARD
+        collision = forward & blocked
+        pos = jnp.where(forward & ~blocked, target, state.pos)
+        turn = jnp.where(action == TURN_RIGHT, 1, jnp.where(action == TURN_LEFT, -1, 0)).astype(jnp.int32)
+        success = forward & ~blocked & jnp.all(pos == state.goal)
+        dist = lambda p: jnp.sqrt(jnp.sum((p - state.goal).astype(jnp.float32) ** 2))
+        # Eq. (1): progress minus heading-change penalty minus step cost (readings: docs/paper-notes.md).
+        dense = (
+            params.lambda1 * (dist(state.pos) - dist(pos))
+            - params.lambda2 * (jnp.abs(turn) * TURN_DEG > params.theta_max)
+            - params.c_step
+        )
+        reward = jnp.where(
+            success, params.r_goal, jnp.where(collision, params.r_collision, params.shaped * dense)
+        )
+        time = state.time + 1
+        terminated = success | collision
+        truncated = (time >= params.max_steps) & ~terminated
+        state = state.replace(pos=pos, heading=(state.heading + turn) % NUM_HEADINGS, time=time)
+        info = {
+            "success": success,
+            "collision": collision,
+            "optimal_steps": state.optimal_steps,
+            "time": time,
+        }
+        return self.get_obs(state, params), state, reward.astype(jnp.float32), terminated, truncated, info
+
+    def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
+        """`step_env`, then auto-reset from the bank when the episode ended. `info["final_obs"]` is the last
+        observation of the ended episode (equal to `obs` when nothing ended); `info` describes that
+        episode."""
+        obs_st, state_st, reward, terminated, truncated, info = self.step_env(key, state, action, params)
+        obs_re, state_re = self.reset(key, params)
+        done = terminated | truncated
+        state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_re, state_st)
+        obs = jax.tree.map(lambda r, s: jnp.where(done, r, s), obs_re, obs_st)
+        return obs, state, reward, terminated, truncated, {**info, "final_obs": obs_st}
+
+    # ----- observation -----------------------------------------------------------------------------------
+    def get_obs(self, state: EnvState, params: EnvParams) -> dict:
+        """{"image": f32[v, v, 2] top-down depth patch (ch 0 depth return, ch 1 seen free space), "vector":
+        f32[6] = [x, y, cos theta, sin theta, dx, dy], positions / displacements divided by size - 1}."""
+        v, s = self.view_size, self.size
+        cells = state.pos + jnp.asarray(self._offsets)
+        inside = jnp.all((cells >= 0) & (cells < s), axis=-1)
+        occ = jnp.where(inside, state.obstacles[cells[:, 0].clip(0, s - 1), cells[:, 1].clip(0, s - 1)], True)
+        # A cell is hidden when an obstacle lies on its line of sight (static index table; last slot = never).
+        hidden = jnp.any(jnp.append(occ, False)[jnp.asarray(self._occluders)], axis=-1) & (
+            params.occlusion > 0
+        )
+        depth = jnp.where(occ & ~hidden, jnp.asarray(self._depth), 0.0)
+        free = (~occ & ~hidden).astype(jnp.float32)
+        image = jnp.stack([depth, free], axis=-1).reshape(v, v, 2)
+        angle = state.heading.astype(jnp.float32) * (math.pi / 4)
+        scale = 1.0 / (s - 1)
+        vector = jnp.concatenate(
+            [
+                state.pos[::-1].astype(jnp.float32) * scale,
+                jnp.stack([jnp.cos(angle), jnp.sin(angle)]),
+                (state.goal - state.pos)[::-1].astype(jnp.float32) * scale,
+            ]
+        )
+        return {"image": image, "vector": vector}
+
+    def obs_bounds(self) -> dict:
+        """Elementwise (low, high) of each observation leaf (for the gymnasium adapter)."""
+        v = self.view_size
+        return {
+            "image": (np.zeros((v, v, 2), np.float32), np.ones((v, v, 2), np.float32)),
+            "vector": (np.array([0, 0, -1, -1, -1, -1], np.float32), np.ones(6, np.float32)),
+        }
+
+
+def _sensor_tables(view_size: int):
+    """Static tables of the depth patch: offsets int32[V, 2] (row-major over the patch), occluders
+    int32[V, L] (patch indices on each cell's line of sight from the robot's centre, padded with V), and the
+    depth value of a return at each cell, 1 - distance / (r * sqrt(2) + 1): nearer obstacles read higher."""
+    r = view_size // 2
+    offsets = np.array([(i, j) for i in range(-r, r + 1) for j in range(-r, r + 1)], np.int32)
+    index = {tuple(o): k for k, o in enumerate(offsets.tolist())}
+    t = (np.arange(2000) + 0.5) / 2000  # midpoints: a segment through a cell corner touches no side cell
+    lines = []
+    for i, j in offsets.tolist():
+        cells = {tuple(c) for c in np.floor(np.outer(t, (i, j)) + 0.5).astype(int).tolist()}
+        lines.append(sorted(index[c] for c in cells - {(0, 0), (i, j)}))
+    width = max(1, max(len(x) for x in lines))
+    occluders = np.full((len(offsets), width), len(offsets), np.int32)
+    for k, line in enumerate(lines):
+        occluders[k, : len(line)] = line
+    depth = 1.0 - np.linalg.norm(offsets, axis=1) / (r * math.sqrt(2.0) + 1.0)
+    return offsets, occluders, depth.astype(np.float32)
