@@ -7,6 +7,7 @@ reset is a gather and an auto-reset under `vmap` costs almost nothing. Design: d
 of the paper: docs/paper-notes.md, "Environment: Grid World".
 """
 
+import functools
 import math
 
 import jax
@@ -66,11 +67,28 @@ class EnvState:
     optimal_steps: jax.Array  # int32, of this episode
 
 
-def _shift(x: jax.Array, dr: int, dc: int, fill: bool) -> jax.Array:
-    """out[..., r + dr, c + dc] = x[..., r, c] (static |dr|, |dc| <= 1), `fill` where nothing lands."""
-    h, w = x.shape[-2:]
-    pad = jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(1, 1), (1, 1)], constant_values=fill)
-    return pad[..., 1 - dr : 1 - dr + h, 1 - dc : 1 - dc + w]
+@functools.cache
+def _move_tables(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Static index tables over flat cells (sinks: h*w = off-map / occupied, h*w + 1 = free).
+
+    cells int32[3, 8, h*w]: for a forward move from cell c with heading k, the target cell and the two
+    orthogonal side cells a diagonal move passes (the free sink for straight moves). pred int32[8, h*w]: the
+    cell a forward move with heading k into cell c comes from (the occupied sink if it is off the map).
+    """
+    off, free = h * w, h * w + 1
+    rows, cols = np.divmod(np.arange(h * w), w)
+
+    def flat(r, c):
+        return np.where((r >= 0) & (r < h) & (c >= 0) & (c < w), r * w + c, off)
+
+    cells = np.empty((3, NUM_HEADINGS, h * w), np.int32)
+    pred = np.empty((NUM_HEADINGS, h * w), np.int32)
+    for k, (dr, dc) in enumerate(DIRS):
+        cells[0, k] = flat(rows + dr, cols + dc)
+        cells[1, k] = flat(rows + dr, cols) if dr and dc else free
+        cells[2, k] = flat(rows, cols + dc) if dr and dc else free
+        pred[k] = flat(rows - dr, cols - dc)
+    return cells, pred
 
 
 def can_move(obstacles: jax.Array) -> jax.Array:
@@ -79,30 +97,30 @@ def can_move(obstacles: jax.Array) -> jax.Array:
     Illegal: target off the map or an obstacle, or (diagonal headings) either orthogonal neighbour shared by
     the two cells is an obstacle: no corner cutting, the robot has a body.
     """
-    occ = jnp.asarray(obstacles, bool)
-    moves = []
-    for dr, dc in DIRS:
-        ok = ~_shift(occ, -dr, -dc, True)  # cell (r, c) sees whether (r + dr, c + dc) is occupied
-        if dr != 0 and dc != 0:
-            ok = ok & ~_shift(occ, -dr, 0, True) & ~_shift(occ, 0, -dc, True)
-        moves.append(ok)
-    return jnp.stack(moves)
+    h, w = obstacles.shape
+    cells, _ = _move_tables(h, w)
+    occ = jnp.concatenate([jnp.asarray(obstacles, bool).ravel(), jnp.array([True, False])])
+    return ~jnp.any(occ[jnp.asarray(cells)], axis=0).reshape(NUM_HEADINGS, h, w)
 
 
 def bfs_distances(obstacles: jax.Array, start: jax.Array, heading: jax.Array) -> jax.Array:
-    """int32[8, H, W]: fewest actions from (start, heading) to each (heading, cell); huge if unreachable."""
-    legal = can_move(obstacles)
-    h, w = obstacles.shape
-    frontier = jnp.zeros((NUM_HEADINGS, h, w), bool).at[heading, start[0], start[1]].set(True)
-    dist = jnp.where(frontier, 0, _INF).astype(jnp.int32)
+    """int32[8, H, W]: fewest actions from (start, heading) to each (heading, cell); huge if unreachable.
 
-    def expand(f):
-        fwd = jnp.stack([_shift(f[i] & legal[i], int(dr), int(dc), False) for i, (dr, dc) in enumerate(DIRS)])
-        return fwd | jnp.roll(f, 1, axis=0) | jnp.roll(f, -1, axis=0)
+    Breadth-first search over (heading, cell) with the env's three actions, written as "pull" steps over
+    static predecessor tables (one gather per level) because that compiles fast under vmap.
+    """
+    h, w = obstacles.shape
+    _, pred = _move_tables(h, w)
+    legal = can_move(obstacles).reshape(NUM_HEADINGS, h * w)
+    pred_flat = jnp.asarray(pred + (np.arange(NUM_HEADINGS) * (h * w + 1))[:, None])
+    frontier = jnp.zeros((NUM_HEADINGS, h * w), bool).at[heading, start[0] * w + start[1]].set(True)
+    dist = jnp.where(frontier, 0, _INF).astype(jnp.int32)
 
     def body(carry):
         frontier, dist, k = carry
-        new = expand(frontier) & (dist == _INF)
+        movers = jnp.pad(frontier & legal, ((0, 0), (0, 1))).ravel()  # + a False sink column per heading
+        new = movers[pred_flat] | jnp.roll(frontier, 1, axis=0) | jnp.roll(frontier, -1, axis=0)
+        new = new & (dist == _INF)
         return new, jnp.where(new, k + 1, dist), k + 1
 
     def cond(carry):
@@ -110,33 +128,36 @@ def bfs_distances(obstacles: jax.Array, start: jax.Array, heading: jax.Array) ->
         return jnp.any(frontier) & (k < NUM_HEADINGS * h * w)
 
     _, dist, _ = jax.lax.while_loop(cond, body, (frontier, dist, jnp.int32(0)))
-    return dist
+    return dist.reshape(NUM_HEADINGS, h, w)
 
 
-def _categorical_cell(key: jax.Array, mask: jax.Array) -> jax.Array:
-    """A uniformly random True cell of bool[H, W] `mask` as int32[2] (meaningless if mask is empty)."""
-    flat = jax.random.categorical(key, jnp.where(mask.ravel(), 0.0, -jnp.inf))
+def _random_cell(u: jax.Array, mask: jax.Array) -> jax.Array:
+    """A uniformly random True cell of bool[H, W] `mask` as int32[2], given iid uniforms f32[H * W] (the
+    arg-max of iid uniforms over a set is uniform on it); meaningless if the mask is empty."""
+    flat = jnp.argmax(jnp.where(mask.ravel(), u, -1.0))
     return jnp.stack([flat // mask.shape[1], flat % mask.shape[1]]).astype(jnp.int32)
 
 
-def sample_map(key: jax.Array, density: jax.Array, size: int) -> jax.Array:
-    """bool[size, size] with exactly round(density * size**2) obstacles at uniformly random cells."""
-    ranks = jnp.argsort(jnp.argsort(jax.random.uniform(key, (size * size,))))
+def sample_map(u: jax.Array, density: jax.Array, size: int) -> jax.Array:
+    """bool[size, size] with exactly round(density * size**2) obstacles at the cells of the smallest of the
+    iid uniforms f32[size**2] `u` (a uniformly random subset of that size)."""
+    ranks = jnp.argsort(jnp.argsort(u))
     return (ranks < jnp.round(density * size * size)).reshape(size, size)
 
 
-def sample_episode(key: jax.Array, obstacles: jax.Array, min_dist: jax.Array):
+def sample_episode(u: jax.Array, obstacles: jax.Array, min_dist: jax.Array):
     """Random free start and heading, goal uniform among free cells reachable from the start at least
-    `min_dist` away. Returns (start, goal, heading, optimal_steps, ok); ok False when no such goal exists."""
-    k_start, k_head, k_goal = jax.random.split(key, 3)
+    `min_dist` away, from iid uniforms u: f32[2 * H * W + 1]. Returns (start, goal, heading, optimal_steps,
+    ok); ok is False when no such goal exists. (One uniform draw instead of one per choice: each random call
+    inlines a counter-based hash, which is what makes the bank program slow to compile.)"""
     h, w = obstacles.shape
-    start = _categorical_cell(k_start, ~obstacles)
-    heading = jax.random.randint(k_head, (), 0, NUM_HEADINGS, jnp.int32)
+    start = _random_cell(u[: h * w], ~obstacles)
+    heading = jnp.minimum((u[-1] * NUM_HEADINGS).astype(jnp.int32), NUM_HEADINGS - 1)
     cell_dist = bfs_distances(obstacles, start, heading).min(axis=0)
     rows, cols = jnp.mgrid[:h, :w]
     euclid = jnp.sqrt(((rows - start[0]) ** 2 + (cols - start[1]) ** 2).astype(jnp.float32))
     candidates = (cell_dist < _INF) & (euclid >= min_dist) & (euclid > 0)
-    goal = _categorical_cell(k_goal, candidates)
+    goal = _random_cell(u[h * w : 2 * h * w], candidates)
     return start, goal, heading, cell_dist[goal[0], goal[1]], jnp.any(candidates)
 
 
@@ -293,17 +314,17 @@ class GridWorld:
         return EnvParams(**fields, bank=bank)
 
     # ----- bank generation ----------------------------------------------------------------------------
-    def _make_entry(self, key, density, fixed, min_dist, shared_map, shared: Bank | None) -> Bank:
-        """One bank entry. Attempts 0..A-1: fresh map (or `shared_map` when fixed) and start; attempt A (the
-        fallback): an empty map, or for a fixed map one more start on it and then the shared entry itself."""
+    def _make_entry(self, key, density, fixed, min_dist, shared: Bank) -> Bank:
+        """One bank entry. Attempts 0..A-1: a fresh map (the shared map when `fixed`) and a fresh start; the
+        fallback attempt A: an empty map, or for a fixed map one more start on it, then the `shared` entry."""
         s, a = self.size, self.max_attempts
 
         def body(carry):
             key, i, _ = carry
-            key, k_map, k_ep = jax.random.split(key, 3)
-            own = jnp.where(i >= a, False, sample_map(k_map, density, s))
-            obstacles = jnp.where(fixed, shared_map, own)
-            start, goal, heading, opt, ok = sample_episode(k_ep, obstacles, min_dist)
+            u = jax.random.uniform(jax.random.fold_in(key, i), (3 * s * s + 1,))
+            own = jnp.where(i >= a, False, sample_map(u[: s * s], density, s))
+            obstacles = jnp.where(fixed, shared.obstacles, own)
+            start, goal, heading, opt, ok = sample_episode(u[s * s :], obstacles, min_dist)
             return key, i + 1, (obstacles, start, goal, heading, opt, ok)
 
         zeros2 = jnp.zeros(2, jnp.int32)
@@ -312,20 +333,28 @@ class GridWorld:
             lambda c: ~c[2][-1] & (c[1] <= a), body, (key, jnp.int32(0), init)
         )
         entry = Bank(obstacles, start, goal, heading, opt, fallback=i > a)
-        if shared is not None:
-            entry = jax.tree.map(
-                lambda x, y: jnp.where(ok, x, y), entry, shared.replace(fallback=jnp.array(True))
-            )
-        return entry
+        fallback = shared.replace(fallback=jnp.array(True))
+        return jax.tree.map(lambda x, y: jnp.where(ok, x, y), entry, fallback)
 
     def _generate_bank(self, key, density, fixed, min_dist) -> Bank:
-        k_shared, k_entries = jax.random.split(key)
-        empty = jnp.zeros((self.size, self.size), bool)
-        shared = self._make_entry(k_shared, density, jnp.array(False), min_dist, empty, None)
-        keys = jax.random.split(k_entries, self.bank_size)
-        return jax.vmap(lambda k: self._make_entry(k, density, fixed, min_dist, shared.obstacles, shared))(
-            keys
-        )
+        """Two passes of ONE vmapped program (a 2-step scan, so it is compiled once): pass 0 draws fresh maps
+        and its entry 0 becomes the shared map (and fixed-map fallback) of pass 1, which is the bank."""
+        s, n = self.size, self.bank_size
+        keys = jax.random.split(key, (2, n))
+        zeros2 = jnp.zeros(2, jnp.int32)
+        # Never used: pass 0 is not fixed and its fallback attempt (empty map) always succeeds.
+        dummy = Bank(jnp.zeros((s, s), bool), zeros2, zeros2, jnp.int32(0), jnp.int32(0), jnp.array(True))
+        empty_bank = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), dummy)
+
+        def one_pass(carry, xs):
+            shared, _ = carry
+            keys, fixed_pass = xs
+            bank = jax.vmap(lambda k: self._make_entry(k, density, fixed_pass, min_dist, shared))(keys)
+            return (jax.tree.map(lambda x: x[0], bank), bank), None
+
+        passes = (keys, jnp.stack([jnp.array(False), jnp.asarray(fixed)]))
+        (_, bank), _ = jax.lax.scan(one_pass, (dummy, empty_bank), passes)
+        return bank
 
     # ----- dynamics --------------------------------------------------------------------------------------
     def reset_to(self, params: EnvParams, index) -> tuple[dict, EnvState]:

@@ -1,0 +1,91 @@
+"""PNG figures of Grid World maps and planned paths, styled like the paper's Figure 3.
+
+Green square = start, gold star = goal, dark grey cells = obstacles; one line per (label, positions) path.
+Files are written atomically (temporary file in the target folder, then `os.replace`), so a reader never sees
+a half-written PNG.
+"""
+
+import os
+import tempfile
+from collections.abc import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")  # no display on training machines; set before pyplot is imported
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+# Figure 3 of the paper: grey dashed DQN, blue dash-dot PER-DQN, yellow dotted SS-DQN, red solid SS-PER-DQN.
+PATH_STYLES = {
+    "DQN": {"color": "grey", "linestyle": "--"},
+    "PER-DQN": {"color": "tab:blue", "linestyle": "-."},
+    "SS-DQN": {"color": "gold", "linestyle": ":"},
+    "SS-PER-DQN": {"color": "tab:red", "linestyle": "-"},
+}
+_OTHER_STYLES = [
+    {"color": c, "linestyle": s}
+    for s in ("-", "--")
+    for c in ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:cyan", "black")
+]
+
+
+def path_style(label: str, k: int = 0) -> dict:
+    """Line style of a path: the paper's for its four algorithms (exact label or a `DQN`-style prefix such
+    as "SS-PER-DQN (25 steps)"), else the k-th of a fixed cycle."""
+    for name in sorted(PATH_STYLES, key=len, reverse=True):
+        if label == name or label.startswith(name + " "):
+            return dict(PATH_STYLES[name])
+    return dict(_OTHER_STYLES[k % len(_OTHER_STYLES)])
+
+
+def render_paths(
+    path: str | os.PathLike,
+    obstacles,
+    start,
+    goal,
+    paths: Sequence[tuple[str, Sequence]] = (),
+    title: str | None = None,
+    dpi: int = 120,
+) -> str:
+    """Draw a map with start, goal and paths to the PNG file `path`; returns the path written.
+
+    obstacles: bool[H, W]; start, goal: (row, col); paths: [(label, positions int[T, 2] (row, col))].
+    """
+    obstacles = np.asarray(obstacles, bool)
+    if obstacles.ndim != 2:
+        raise ValueError(f"obstacles must be a 2-D bool map, got shape {obstacles.shape}")
+    h, w = obstacles.shape
+    fig, ax = plt.subplots(figsize=(max(3.0, w / 4), max(3.0, h / 4)))
+    try:
+        ax.imshow(obstacles, cmap=matplotlib.colors.ListedColormap(["white", "dimgrey"]), vmin=0, vmax=1)
+        ax.set_xticks(np.arange(-0.5, w, 1), minor=True)
+        ax.set_yticks(np.arange(-0.5, h, 1), minor=True)
+        ax.grid(which="minor", color="lightgrey", linewidth=0.4)
+        ax.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
+        for k, (label, positions) in enumerate(paths):
+            positions = np.asarray(positions).reshape(-1, 2)
+            ax.plot(positions[:, 1], positions[:, 0], linewidth=2, label=label, **path_style(label, k))
+        ax.plot(start[1], start[0], "s", color="tab:green", markersize=10, label="Start (S)")
+        ax.plot(goal[1], goal[0], "*", color="goldenrod", markersize=16, label="Goal (G)")
+        ax.set_xlim(-0.5, w - 0.5)
+        ax.set_ylim(h - 0.5, -0.5)
+        if title:
+            ax.set_title(title)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+        return _save_atomic(fig, os.fspath(path), dpi)
+    finally:
+        plt.close(fig)
+
+
+def _save_atomic(fig, path: str, dpi: int) -> str:
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".png.tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    return path
