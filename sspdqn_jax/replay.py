@@ -1,0 +1,412 @@
+"""Three-tier stratified prioritized replay (SS-PER, paper sections 2.2-2.4, Table 1 steps 3-9).
+
+One ring buffer of fixed capacity holds any transition pytree. Each slot carries a priority p_i, its cached
+p_i^alpha, a tier label (H, M, L = 0, 1, 2) and a validity bit. Slots are grouped in blocks of about
+sqrt(capacity); per block and per tier we keep the exact sum of p^alpha and the slot count, recomputed from
+the block's leaves whenever one of its slots changes, so nothing accumulates rounding error (no drift, unlike
+an incremental float32 sum tree). Sampling is a two-level inverse-CDF search: a block by the cumulative
+block sums of the draw's tier, then a slot inside the block. Everything is a pytree; every hyper-parameter
+is a traced leaf of `ReplayParams`, so all variants share one compiled, vmappable program.
+
+Design choices (quota rule, eq. (2) fallback, re-tiering, IS options) are argued in docs/replay.md.
+"""
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from sspdqn_jax.replay_params import (
+    IS_MODES,
+    NUM_TIERS,
+    PRESETS,
+    RATIO_MODES,
+    TIER_H,
+    TIER_L,
+    TIER_M,
+    ReplayParams,
+    make_params,
+    stack_params,
+)
+
+__all__ = [
+    "IS_MODES",
+    "NUM_TIERS",
+    "PRESETS",
+    "RATIO_MODES",
+    "TIER_H",
+    "TIER_L",
+    "TIER_M",
+    "ReplayParams",
+    "ReplayState",
+    "Sample",
+    "add",
+    "can_sample",
+    "capacity_of",
+    "expected_batch_share",
+    "init",
+    "make_params",
+    "sample",
+    "stack_params",
+    "tier_masses",
+    "tier_of",
+    "tier_ratios",
+    "tier_quotas",
+    "tier_sizes",
+    "update_priorities",
+]
+
+_FLAT, _FIXED, _DYNAMIC = RATIO_MODES["flat"], RATIO_MODES["fixed"], RATIO_MODES["dynamic"]
+_IS_OFF, _IS_TIER, _IS_GLOBAL = IS_MODES["off"], IS_MODES["tier"], IS_MODES["global"]
+_SEARCH_METHODS = ("scan", "scan_unrolled", "sort", "compare_all")
+
+
+@struct.dataclass
+class ReplayState:
+    """Replay buffer state. Capacity C = leading size of `storage`; slots padded to n_blocks * block_size.
+
+    Attributes:
+      storage: transition pytree, each leaf [C, ...].
+      priority: f32[n_blocks, block_size] p_i = |delta_i| + epsilon (or the max priority at insertion).
+      pa: f32[n_blocks, block_size] cached p_i^alpha (alpha of the call that wrote the slot).
+      tier: i32[n_blocks, block_size] 0 = H, 1 = M, 2 = L.
+      valid: bool[n_blocks, block_size] slot holds a transition (padding slots are never valid).
+      block_mass: f32[3, n_blocks] exact sum of pa over the valid slots of each tier in each block.
+      block_count: i32[3, n_blocks] number of valid slots of each tier in each block.
+      insert_pos: i32[] next slot to write (FIFO ring).
+      count: i32[] number of valid slots, min(total added, C).
+      max_priority: f32[] largest priority seen so far (initial priority of new transitions, step 4).
+      tier_mean_td: f32[3] mean |delta| per tier over the last updated mini-batch (eq. 2 input).
+    """
+
+    storage: Any
+    priority: jax.Array
+    pa: jax.Array
+    tier: jax.Array
+    valid: jax.Array
+    block_mass: jax.Array
+    block_count: jax.Array
+    insert_pos: jax.Array
+    count: jax.Array
+    max_priority: jax.Array
+    tier_mean_td: jax.Array
+
+
+@struct.dataclass
+class Sample:
+    """A mini-batch: `transitions` (leaves [B, ...]), `indices` i32[B], `weights` f32[B], `tiers` i32[B].
+
+    `weights` are the importance weights (all ones when IS is off; all zeros if the buffer was empty).
+    `tiers` is the tier each draw came from (pass it to `update_priorities` for eq. 2).
+    """
+
+    transitions: Any
+    indices: jax.Array
+    weights: jax.Array
+    tiers: jax.Array
+
+
+def capacity_of(state: ReplayState) -> int:
+    """Capacity C (Python int, from array shapes)."""
+    return int(jax.tree.leaves(state.storage)[0].shape[0])
+
+
+def init(example_transition: Any, capacity: int = 10_000, block_size: int | None = None) -> ReplayState:
+    """Empty buffer for transitions shaped like `example_transition` (ONE transition, no batch axis).
+
+    `block_size` (static) defaults to ceil(sqrt(capacity)), which balances the two search levels.
+    """
+    if not isinstance(capacity, int) or capacity < 1:
+        raise ValueError(f"capacity must be an int >= 1, got {capacity!r}")
+    if block_size is None:
+        block_size = math.isqrt(capacity - 1) + 1
+    if not isinstance(block_size, int) or not (1 <= block_size <= capacity):
+        raise ValueError(f"block_size must be an int in [1, capacity={capacity}], got {block_size!r}")
+    if not jax.tree.leaves(example_transition):
+        raise ValueError("example_transition must be a pytree with at least one array leaf")
+    n_blocks = -(-capacity // block_size)
+    storage = jax.tree.map(
+        lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example_transition
+    )
+    grid = (n_blocks, block_size)
+    return ReplayState(
+        storage=storage,
+        priority=jnp.zeros(grid, jnp.float32),
+        pa=jnp.zeros(grid, jnp.float32),
+        tier=jnp.full(grid, TIER_L, jnp.int32),
+        valid=jnp.zeros(grid, bool),
+        block_mass=jnp.zeros((NUM_TIERS, n_blocks), jnp.float32),
+        block_count=jnp.zeros((NUM_TIERS, n_blocks), jnp.int32),
+        insert_pos=jnp.zeros((), jnp.int32),
+        count=jnp.zeros((), jnp.int32),
+        max_priority=jnp.ones((), jnp.float32),
+        tier_mean_td=jnp.ones((NUM_TIERS,), jnp.float32),
+    )
+
+
+def tier_of(td_errors: jax.Array, params: ReplayParams) -> jax.Array:
+    """Tier label by |delta| (section 2.2): H if >= tau_H, M if >= tau_L, else L."""
+    d = jnp.abs(td_errors)
+    return jnp.where(d >= params.tau_h, TIER_H, jnp.where(d >= params.tau_l, TIER_M, TIER_L)).astype(
+        jnp.int32
+    )
+
+
+def _refresh_blocks(state: ReplayState, blocks: jax.Array) -> ReplayState:
+    """Recomputes per-tier mass and count of the given blocks from their leaves (duplicates are harmless).
+
+    When at least n_blocks blocks are touched (a static fact of the shapes) all blocks are recomputed
+    instead, which costs 3 C rather than 3 n sqrt(C) and keeps a big `add` within memory.
+    """
+    n_blocks = state.pa.shape[0]
+    whole = blocks.shape[0] >= n_blocks
+    if whole:
+        pa, tier, valid = state.pa, state.tier, state.valid  # [nb, bs]
+    else:
+        pa, tier, valid = state.pa[blocks], state.tier[blocks], state.valid[blocks]  # [n, bs]
+    member = valid[:, None, :] & (tier[:, None, :] == jnp.arange(NUM_TIERS)[None, :, None])  # [n, 3, bs]
+    mass = jnp.sum(jnp.where(member, pa[:, None, :], 0.0), axis=-1).T  # [3, n]
+    cnt = jnp.sum(member, axis=-1, dtype=jnp.int32).T
+    if whole:
+        return state.replace(block_mass=mass, block_count=cnt)
+    return state.replace(
+        block_mass=state.block_mass.at[:, blocks].set(mass),
+        block_count=state.block_count.at[:, blocks].set(cnt),
+    )
+
+
+def _write_slots(state: ReplayState, idx: jax.Array, priority, tier, valid) -> ReplayState:
+    bs = state.pa.shape[1]
+    b, s = idx // bs, idx % bs
+    state = state.replace(
+        priority=state.priority.at[b, s].set(priority),
+        tier=state.tier.at[b, s].set(tier),
+        valid=state.valid.at[b, s].set(valid),
+    )
+    return state, b
+
+
+def add(state: ReplayState, transitions: Any, td_errors: jax.Array, params: ReplayParams) -> ReplayState:
+    """Appends a batch (leading axis n) in FIFO order, overwriting the oldest slots once full.
+
+    Table 1 step 3: the tier comes from the TD error computed at insertion (`td_errors`, f32[n]).
+    Step 4: the initial priority is the largest priority seen so far (1.0 before any update).
+    If n > capacity only the last `capacity` transitions are kept (static slice, no duplicate writes).
+    """
+    cap = capacity_of(state)
+    td_errors = jnp.asarray(td_errors, jnp.float32)
+    n = td_errors.shape[0]
+    for leaf in jax.tree.leaves(transitions):
+        if leaf.shape[0] != n:
+            raise ValueError(f"transitions leaves need leading axis n={n} (td_errors), got {leaf.shape}")
+    if n > cap:
+        transitions = jax.tree.map(lambda x: x[n - cap :], transitions)
+        td_errors = td_errors[n - cap :]
+        skipped, n = n - cap, cap
+    else:
+        skipped = 0
+    idx = (state.insert_pos + skipped + jnp.arange(n, dtype=jnp.int32)) % cap
+    storage = jax.tree.map(lambda buf, x: buf.at[idx].set(x.astype(buf.dtype)), state.storage, transitions)
+    p0 = jnp.broadcast_to(state.max_priority, (n,))
+    state, blocks = _write_slots(state.replace(storage=storage), idx, p0, tier_of(td_errors, params), True)
+    bs = state.pa.shape[1]
+    state = state.replace(pa=state.pa.at[idx // bs, idx % bs].set(p0**params.alpha))
+    state = _refresh_blocks(state, blocks)
+    return state.replace(
+        insert_pos=(state.insert_pos + skipped + n) % cap,
+        count=jnp.minimum(state.count + skipped + n, cap),
+    )
+
+
+def update_priorities(
+    state: ReplayState,
+    indices: jax.Array,
+    td_errors: jax.Array,
+    params: ReplayParams,
+    tiers: jax.Array | None = None,
+) -> ReplayState:
+    """Table 1 step 9: p_i = |delta_i| + epsilon for the sampled slots, and eq. (2)'s input.
+
+    With `params.retier == 1` the slot moves to the tier of its new |delta| (section 2.2 defines the tiers
+    by the TD error, and the newest one is the best estimate). It also records, for eq. (2), the mean |delta|
+    per tier over this mini-batch, grouping each draw by the tier it was sampled from (`tiers`, default: the
+    slots' tiers before this update); a tier absent from the mini-batch keeps its previous mean.
+    """
+    indices = jnp.asarray(indices, jnp.int32)
+    d = jnp.abs(jnp.asarray(td_errors, jnp.float32))
+    bs = state.pa.shape[1]
+    b, s = indices // bs, indices % bs
+    was_valid = state.valid[b, s]
+    old_tier = state.tier[b, s] if tiers is None else jnp.asarray(tiers, jnp.int32)
+    # Eq. (2) input: mean |delta| of each tier over this mini-batch (draws from unwritten slots ignored).
+    onehot = (old_tier[:, None] == jnp.arange(NUM_TIERS)) & was_valid[:, None]
+    n_t = jnp.sum(onehot, axis=0)
+    sum_t = jnp.sum(jnp.where(onehot, d[:, None], 0.0), axis=0)
+    tier_mean = jnp.where(n_t > 0, sum_t / jnp.maximum(n_t, 1), state.tier_mean_td)
+
+    p = d + params.epsilon
+    new_tier = jnp.where(params.retier > 0.5, tier_of(d, params), state.tier[b, s])
+    state = state.replace(
+        priority=state.priority.at[b, s].set(jnp.where(was_valid, p, state.priority[b, s])),
+        pa=state.pa.at[b, s].set(jnp.where(was_valid, p**params.alpha, state.pa[b, s])),
+        tier=state.tier.at[b, s].set(new_tier),
+        max_priority=jnp.maximum(state.max_priority, jnp.max(jnp.where(was_valid, p, 0.0))),
+        tier_mean_td=tier_mean,
+    )
+    return _refresh_blocks(state, b)
+
+
+def tier_sizes(state: ReplayState) -> jax.Array:
+    """i32[3] number of stored transitions in tiers H, M, L."""
+    return jnp.sum(state.block_count, axis=1)
+
+
+def tier_masses(state: ReplayState) -> jax.Array:
+    """f32[3] sum of p^alpha over each tier."""
+    return jnp.sum(state.block_mass, axis=1)
+
+
+def can_sample(state: ReplayState, batch_size: int) -> jax.Array:
+    """bool[]: the buffer holds at least `batch_size` transitions (the trainer's warm-up condition)."""
+    return state.count >= batch_size
+
+
+def tier_ratios(state: ReplayState, params: ReplayParams) -> jax.Array:
+    """f32[3] the inter-tier ratios rho_H, rho_M, rho_L the next `sample` uses (sum 1 unless empty).
+
+    flat: each tier's share of the total p^alpha mass (the expected share of a flat draw).
+    fixed: `params.fixed_ratios`.  dynamic: eq. (2) on the last mini-batch's mean |delta| per tier, with
+    each tier floored at `rho_min`. For fixed and dynamic, empty tiers get 0 and the rest is renormalised
+    (in proportion; equally if all remaining ratios are 0).
+    """
+    sizes, mass = tier_sizes(state), tier_masses(state)
+    nonempty = sizes > 0
+    total = jnp.sum(mass)
+    flat = jnp.where(total > 0, mass / jnp.where(total > 0, total, 1.0), 0.0)
+    m = state.tier_mean_td
+    eq2 = jnp.where(jnp.sum(m) > 0, m / jnp.where(jnp.sum(m) > 0, jnp.sum(m), 1.0), 1.0 / NUM_TIERS)
+    eq2 = jnp.maximum(eq2, params.rho_min)
+    strat = jnp.where(params.ratio_mode == _FIXED, params.fixed_ratios, eq2)
+    strat = jnp.where(nonempty, strat, 0.0)
+    s = jnp.sum(strat)
+    n_ne = jnp.sum(nonempty)
+    strat = jnp.where(s > 0, strat / jnp.where(s > 0, s, 1.0), nonempty / jnp.maximum(n_ne, 1))
+    return jnp.where(params.ratio_mode == _FLAT, flat, strat).astype(jnp.float32)
+
+
+def tier_quotas(rho: jax.Array, batch_size: int) -> jax.Array:
+    """i32[3] draws per tier: floor(rho_j * B) (Table 1 step 6) plus largest remainders.
+
+    The B - sum(floor) left-over draws go one each to the tiers with the largest fractional parts (ties to
+    the higher tier), among tiers with rho > 0 only, so empty tiers never receive a draw. Any draw still
+    missing after that (float rounding) goes to the tier with the largest rho. Sums to B if any rho > 0.
+    """
+    x = rho * batch_size
+    base = jnp.floor(x).astype(jnp.int32)
+    frac = jnp.where(rho > 0, x - base, -1.0)
+    left = batch_size - jnp.sum(base)
+    # rank[j] = number of tiers that beat j (larger fraction, or equal and higher tier).
+    j = jnp.arange(NUM_TIERS)
+    beats = (frac[None, :] > frac[:, None]) | ((frac[None, :] == frac[:, None]) & (j[None, :] < j[:, None]))
+    rank = jnp.sum(beats, axis=1)
+    q = base + ((rank < left) & (rho > 0)).astype(jnp.int32)
+    q = q + jnp.where(j == jnp.argmax(rho), batch_size - jnp.sum(q), 0) * (jnp.max(rho) > 0)
+    return q
+
+
+def expected_batch_share(state: ReplayState, params: ReplayParams, batch_size: int) -> jax.Array:
+    """f32[C] exact expected fraction of the next batch each slot receives (sums to 1; 0 if empty).
+
+    flat: p_i^alpha / sum_k p_k^alpha.  stratified: (q_j / B) * p_i^alpha / sum_{k in D_j} p_k^alpha for
+    the slot's tier j, with q the deterministic quotas of `tier_quotas`.
+    """
+    cap = capacity_of(state)
+    mass = tier_masses(state)
+    pa = jnp.where(state.valid, state.pa, 0.0).reshape(-1)[:cap]
+    tier = state.tier.reshape(-1)[:cap]
+    total = jnp.sum(mass)
+    flat = pa / jnp.where(total > 0, total, 1.0)
+    q = tier_quotas(tier_ratios(state, params), batch_size) / batch_size
+    m_t = mass[tier]
+    strat = q[tier] * pa / jnp.where(m_t > 0, m_t, 1.0)
+    return jnp.where(params.ratio_mode == _FLAT, flat, strat)
+
+
+def _pick(cs: jax.Array, u: jax.Array, method: str) -> jax.Array:
+    """Inverse CDF on one non-decreasing cumulative sum `cs` [n]: index i with cs[i-1] <= u*cs[-1] < cs[i].
+
+    Clamped to the first index that reaches the total, so a zero-mass entry (cs[i] == cs[i-1]) is never
+    returned even when u * total rounds up to the total. Returns 0 when the total is 0.
+    """
+    total = cs[-1]
+    i = jnp.searchsorted(cs, u * total, side="right", method=method)
+    last = jnp.searchsorted(cs, total, side="left", method=method)
+    return jnp.minimum(i, last).astype(jnp.int32)
+
+
+def sample(
+    key: jax.Array,
+    state: ReplayState,
+    batch_size: int,
+    params: ReplayParams,
+    search_method: str = "compare_all",
+) -> Sample:
+    """Draws `batch_size` (static) transitions with replacement (Table 1 steps 5-7).
+
+    Stratified modes: tier j gets `tier_quotas(tier_ratios(...))[j]` draws; flat mode: each draw picks a tier
+    in proportion to its p^alpha mass, which is exactly a draw by p^alpha over the whole buffer. Inside the
+    tier a slot is drawn with probability p_i^alpha / sum_{k in D_j} p_k^alpha (two-level search, two
+    independent uniforms). Only valid slots of non-empty tiers are ever drawn. On an empty buffer the
+    indices are 0 and the weights 0 (check `can_sample` first). `search_method` is passed to
+    `jnp.searchsorted` ("compare_all" is fast on CPU and GPU for the ~sqrt(C)-long rows used here).
+    """
+    cap = capacity_of(state)
+    if not isinstance(batch_size, int) or not (1 <= batch_size <= cap):
+        raise ValueError(f"batch_size must be an int in [1, capacity={cap}], got {batch_size!r}")
+    if search_method not in _SEARCH_METHODS:
+        raise ValueError(f"search_method must be one of {_SEARCH_METHODS}, got {search_method!r}")
+    nb, bs = state.pa.shape
+    key_tier, key_block, key_slot = jax.random.split(key, 3)
+    mass, sizes = tier_masses(state), tier_sizes(state)
+    total = jnp.sum(mass)
+    rho = tier_ratios(state, params)
+    q = tier_quotas(rho, batch_size)
+    flat = params.ratio_mode == _FLAT
+
+    # Tier of each draw: deterministic quotas (H first), or proportional to mass in flat mode.
+    draw = jnp.arange(batch_size)
+    strat_tier = (draw >= q[0]).astype(jnp.int32) + (draw >= q[0] + q[1]).astype(jnp.int32)
+    u_tier = jax.random.uniform(key_tier, (batch_size,))
+    flat_tier = jax.vmap(lambda u: _pick(jnp.cumsum(mass), u, search_method))(u_tier)
+    tiers = jnp.where(flat, flat_tier, strat_tier)
+
+    # Level 1: block by the tier's cumulative block masses. Level 2: slot inside the block.
+    cs_blocks = jnp.cumsum(state.block_mass, axis=1)  # [3, nb]
+    u_block = jax.random.uniform(key_block, (batch_size,))
+    blocks = jax.vmap(lambda t, u: _pick(cs_blocks[t], u, search_method))(tiers, u_block)
+    rows = jnp.where(
+        state.valid[blocks] & (state.tier[blocks] == tiers[:, None]), state.pa[blocks], 0.0
+    )  # [B, bs]
+    u_slot = jax.random.uniform(key_slot, (batch_size,))
+    slots = jax.vmap(lambda r, u: _pick(jnp.cumsum(r), u, search_method))(rows, u_slot)
+    indices = blocks * bs + slots
+    pa_i = jnp.take_along_axis(rows, slots[:, None], axis=1)[:, 0]
+    ok = pa_i > 0
+
+    # Importance weights. Eq. (5): N = size of the draw's group (tier, or whole buffer when flat),
+    # P(i) = p_i^alpha / group mass. Global: N = buffer size, P(i) = true marginal probability per draw.
+    m_t = mass[tiers]
+    n_group = jnp.where(flat, state.count, sizes[tiers]).astype(jnp.float32)
+    m_group = jnp.where(flat, total, m_t)
+    p_local = pa_i / jnp.where(m_group > 0, m_group, 1.0)
+    share = jnp.where(flat, p_local, q[tiers] / batch_size * pa_i / jnp.where(m_t > 0, m_t, 1.0))
+    prob = jnp.where(params.is_mode == _IS_GLOBAL, share, p_local)
+    n_ref = jnp.where(params.is_mode == _IS_GLOBAL, state.count.astype(jnp.float32), n_group)
+    w = jnp.where(ok, (n_ref * jnp.where(ok, prob, 1.0)) ** (-params.beta), 0.0)
+    w = w / jnp.maximum(jnp.max(w), jnp.finfo(jnp.float32).tiny)
+    w = jnp.where(params.is_mode == _IS_OFF, 1.0, w) * ok
+
+    transitions = jax.tree.map(lambda x: x[indices], state.storage)
+    return Sample(transitions=transitions, indices=indices, weights=w.astype(jnp.float32), tiers=tiers)
