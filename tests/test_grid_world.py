@@ -383,3 +383,19 @@ def test_bad_hand_made_maps_raise(env):
         one_episode_params(env, empty, (5, 4), 8, (5, 8))
     with pytest.raises(ValueError, match="obstacles must be"):
         env.bank_from_maps(np.zeros((5, 5), bool), [(1, 1)], [(3, 3)], [0])
+
+
+# ----- rendering ------------------------------------------------------------------------------------------
+def test_render_paths_writes_png_atomically(tmp_path, params):
+    from envs.render import PATH_STYLES, path_style, render_paths
+
+    b = jax.device_get(params.bank)
+    path = [b.start[0], b.start[0] + (0, 1), b.goal[0]]
+    out = render_paths(tmp_path / "fig3.png", b.obstacles[0], b.start[0], b.goal[0], [("SS-PER-DQN", path)])
+    with open(out, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["fig3.png"]  # no temporary file left behind
+    assert path_style("SS-PER-DQN (25 steps)") == PATH_STYLES["SS-PER-DQN"]
+    assert path_style("DQN") == {"color": "grey", "linestyle": "--"}
+    with pytest.raises(ValueError, match="obstacles"):
+        render_paths(tmp_path / "bad.png", np.zeros(4, bool), (0, 0), (1, 1))
