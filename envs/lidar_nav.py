@@ -71,7 +71,7 @@ class LidarNavState:
     mover_phase: jax.Array  # f32[2] in cycles
     goal: jax.Array  # f32[2]
     start: jax.Array  # f32[2]
-    steps: jax.Array  # i32 control steps taken in this episode
+    time: jax.Array  # i32 control steps taken in this episode
     path_length: jax.Array  # f32 metres driven in this episode
     optimal_length: jax.Array  # f32 reference path length (straight start-goal line, a lower bound)
 
@@ -223,6 +223,14 @@ class LidarNav:
             clearance=f32(clearance),
         )
 
+    def obs_bounds(self) -> dict:
+        """Elementwise (low, high) of each observation leaf (for the gymnasium adapter)."""
+        low = np.array([0.0] * N_SECTORS + [-1.0] * 5, np.float32)
+        return {
+            "vector": (low, np.ones(2 * N_SECTORS, np.float32)),
+            "scan": (np.zeros(self.n_beams, np.float32), np.full(self.n_beams, 100.0, np.float32)),
+        }
+
     @property
     def default_params(self) -> LidarNavParams:
         return self.make_params()
@@ -321,7 +329,7 @@ class LidarNav:
             mover_phase=jax.random.uniform(k_mph, (n_m,)),
             goal=jnp.zeros(2),
             start=jnp.zeros(2),
-            steps=jnp.asarray(0, jnp.int32),
+            time=jnp.asarray(0, jnp.int32),
             path_length=jnp.zeros((), jnp.float32),
             optimal_length=jnp.zeros((), jnp.float32),
         )
@@ -347,11 +355,17 @@ class LidarNav:
 
     # ------------------------------------------------------------------ step
     def _physics(self, state: LidarNavState, action: jax.Array, params: LidarNavParams):
-        """n_substeps of mjx.step under a unicycle command; returns (kinematics-fresh Data, collided)."""
+        """n_substeps of mjx.step under a unicycle command; returns (kinematics-fresh Data, collided).
+
+        mjx.step computes contacts at the pose it starts from, then integrates. The first substep whose start
+        pose touches an obstacle ends the motion: the robot stays at that pose (velocity zeroed), so the
+        episode's last pose is the first substep boundary in contact, at most v * timestep past first touch.
+        Without this the soft contact (time constant 2 * timestep) lets a pushing robot sink into, and at last
+        through, a wall (see docs/lidar_nav.md, "Collision")."""
         half_n = (self.num_actions - 1) / 2
         omega = params.max_angular_speed * (half_n - action) / half_n
         dt = self.mj_model.opt.timestep
-        t0 = state.steps.astype(jnp.float32) * self.control_period
+        t0 = state.time.astype(jnp.float32) * self.control_period
 
         def substep(k, carry):
             d, hit = carry
@@ -359,8 +373,10 @@ class LidarNav:
             th = d.qpos[2]
             ctrl = jnp.stack([params.linear_speed * jnp.cos(th), params.linear_speed * jnp.sin(th), omega])
             d = d.replace(ctrl=ctrl, mocap_pos=self._with_movers(state, params, t0 + k * dt))
-            d = mjx.step(self.model, d)  # contacts are computed at the substep's start pose
-            return d, hit | self._in_contact(d)
+            nxt = mjx.step(self.model, d)
+            hit = hit | self._in_contact(nxt)  # contact at d's pose
+            nxt = nxt.replace(qpos=jnp.where(hit, d.qpos, nxt.qpos), qvel=jnp.where(hit, 0.0, nxt.qvel))
+            return nxt, hit
 
         d = self._data(state)
         d, hit = jax.lax.fori_loop(0, self.n_substeps, substep, (d, jnp.asarray(False)))
@@ -386,8 +402,8 @@ class LidarNav:
         success = dist <= params.goal_radius
         collision = hit & ~success  # eq. (1) lists the goal case first
         terminated = success | collision
-        steps = state.steps + 1
-        truncated = (steps >= params.max_steps) & ~terminated
+        time = state.time + 1
+        truncated = (time >= params.max_steps) & ~terminated
 
         turn = jnp.abs(_wrap(d.qpos[2] - state.qpos[2])) > params.theta_max
         shaping = params.lambda1 * (dist_prev - dist) - params.lambda2 * turn - params.c_step
@@ -398,7 +414,7 @@ class LidarNav:
             qpos=d.qpos,
             qvel=d.qvel,
             mocap_pos=d.mocap_pos,
-            steps=steps,
+            time=time,
             path_length=state.path_length + jnp.linalg.norm(xy - xy_prev),
         )
         obs = self._obs(self._scan(k_scan, d, params), nxt.qpos, nxt.goal, params)
@@ -407,7 +423,7 @@ class LidarNav:
             "collision": collision,
             "optimal_steps": state.optimal_length,
             "path_length": nxt.path_length,
-            "steps": steps,
+            "time": time,
             "final_obs": obs,
         }
         obs_re, state_re = self.reset(k_reset, params)

@@ -1,0 +1,83 @@
+"""Top-down PNG of the lidar arena: walls, obstacles, lidar rays, goal and the driven path (matplotlib Agg)."""
+
+import os
+import tempfile
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib import patches  # noqa: E402
+
+from envs.lidar_nav import ARENA_HALF, LidarNav, LidarNavState  # noqa: E402
+
+
+def render_episode(
+    path: str,
+    env: LidarNav,
+    state: LidarNavState,
+    trajectory: np.ndarray | None = None,
+    scan: np.ndarray | None = None,
+    title: str = "",
+) -> str:
+    """Draw one (unbatched) state; `trajectory` f32[T, 2] robot xy so far, `scan` f32[n_beams] ranges (m) cast
+    from the robot's current pose. Writes atomically (temp file + rename) and returns `path`."""
+    qpos = np.asarray(state.qpos, np.float64)
+    fig, ax = plt.subplots(figsize=(5, 5), dpi=100)
+    h = ARENA_HALF
+    ax.add_patch(patches.Rectangle((-h, -h), 2 * h, 2 * h, fill=False, lw=3, ec="0.3"))
+    pos, quat = np.asarray(state.mocap_pos), np.asarray(state.mocap_quat)
+    for i in range(pos.shape[0]):
+        x, y = pos[i, :2]
+        if abs(x) > h + 1 or abs(y) > h + 1:
+            continue  # parked (inactive) obstacle
+        color = "0.45" if i < env.n_static else "tab:orange"
+        if env.obstacle_is_box[i]:
+            hx, hy = env.obstacle_half[i]
+            yaw = 2 * np.arctan2(quat[i, 3], quat[i, 0])
+            c, s = np.cos(yaw), np.sin(yaw)
+            corner = np.array([x - c * hx + s * hy, y - s * hx - c * hy])
+            ax.add_patch(patches.Rectangle(corner, 2 * hx, 2 * hy, angle=np.degrees(yaw), color=color))
+        else:
+            ax.add_patch(patches.Circle((x, y), env.obstacle_half[i, 0], color=color))
+    for i in range(env.n_static, pos.shape[0]):  # the movers' segments
+        c, hv = (
+            np.asarray(state.mover_center[i - env.n_static]),
+            np.asarray(state.mover_half[i - env.n_static]),
+        )
+        if np.abs(c).max() <= h:
+            ax.plot(*np.stack([c - hv, c + hv]).T, ls=":", color="tab:orange", lw=1)
+    if scan is not None:
+        angles = qpos[2] + env.beam_angles
+        ends = qpos[:2] + np.asarray(scan)[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        for e in ends:
+            ax.plot([qpos[0], e[0]], [qpos[1], e[1]], color="tab:red", lw=0.6, alpha=0.6)
+        ax.scatter(ends[:, 0], ends[:, 1], s=6, color="tab:red", zorder=3)
+    if trajectory is not None and len(trajectory):
+        tr = np.asarray(trajectory)
+        ax.plot(tr[:, 0], tr[:, 1], color="tab:blue", lw=1.5)
+    ax.add_patch(patches.Circle(qpos[:2], env.robot_radius, fill=False, ec="tab:blue", lw=1.5))
+    ax.plot(
+        [qpos[0], qpos[0] + 0.3 * np.cos(qpos[2])], [qpos[1], qpos[1] + 0.3 * np.sin(qpos[2])], "tab:blue"
+    )
+    g = np.asarray(state.goal)
+    ax.add_patch(patches.Circle(g, 0.2, fill=False, ec="tab:green", ls="--"))
+    ax.plot(*g, marker="*", ms=12, color="tab:green")
+    ax.set_xlim(-h - 0.1, h + 0.1)
+    ax.set_ylim(-h - 0.1, h + 0.1)
+    ax.set_aspect("equal")
+    ax.set_title(title)
+    fig.tight_layout()
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=folder)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format="png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
