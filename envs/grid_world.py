@@ -23,18 +23,41 @@ REWARD_MODES = ("shaped", "sparse")
 # it, so +45 degrees (TURN_RIGHT) is clockwise on screen. DIRS[h] = (d_row, d_col).
 DIRS = np.array([(0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)], np.int32)
 _INF = np.iinfo(np.int32).max // 2
+_HEADING_COS_SIN = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], 1).astype(
+    np.float32
+)
+
+
+def pack_rows(obstacles):
+    """bool[..., H, W] (W <= 32) -> uint32[..., H]: bit c of row r is cell (r, c). Steps read a 7x7 patch as
+    7 row loads plus shifts instead of 49 cell gathers, and an auto-reset copies 4 bytes per row."""
+    obstacles = jnp.asarray(obstacles, bool)
+    weights = jnp.left_shift(jnp.uint32(1), jnp.arange(obstacles.shape[-1], dtype=jnp.uint32))
+    return jnp.sum(jnp.where(obstacles, weights, jnp.uint32(0)), axis=-1, dtype=jnp.uint32)
+
+
+def unpack_rows(rows, width: int):
+    """uint32[..., H] -> bool[..., H, W] (inverse of `pack_rows`; numpy in, numpy out)."""
+    xp = np if isinstance(rows, np.ndarray) else jnp
+    return ((rows[..., None] >> xp.arange(width, dtype=xp.uint32)) & 1).astype(bool)
 
 
 @struct.dataclass
 class Bank:
     """Pre-generated solvable episodes, leading axis = entry (its length is the bank size)."""
 
-    obstacles: jax.Array  # bool[N, H, W]
+    rows: jax.Array  # uint32[N, H] packed obstacle map (`obstacles` unpacks it)
     start: jax.Array  # int32[N, 2] (row, col)
     goal: jax.Array  # int32[N, 2] (row, col)
     heading: jax.Array  # int32[N] start heading in 0..7
     optimal_steps: jax.Array  # int32[N] fewest actions start -> goal under the motion model
     fallback: jax.Array  # bool[N] entry built by the solvability fallback (docs/grid_world.md)
+    width: int = struct.field(pytree_node=False, default=20)
+
+    @property
+    def obstacles(self) -> jax.Array:
+        """bool[N, H, W]."""
+        return unpack_rows(self.rows, self.width)
 
 
 @struct.dataclass
@@ -58,13 +81,19 @@ class EnvParams:
 
 @struct.dataclass
 class EnvState:
-    obstacles: jax.Array  # bool[H, W]
+    rows: jax.Array  # uint32[H] packed obstacle map (`obstacles` unpacks it)
     pos: jax.Array  # int32[2] (row, col)
     heading: jax.Array  # int32, 0..7
     goal: jax.Array  # int32[2]
     start: jax.Array  # int32[2]
     time: jax.Array  # int32, actions taken in this episode
     optimal_steps: jax.Array  # int32, of this episode
+    width: int = struct.field(pytree_node=False, default=20)
+
+    @property
+    def obstacles(self) -> jax.Array:
+        """bool[H, W] (bool[B, H, W] for a batch of states)."""
+        return unpack_rows(self.rows, self.width)
 
 
 @functools.cache
@@ -174,8 +203,8 @@ class GridWorld:
     num_actions = 3
 
     def __init__(self, size: int = 20, view_size: int = 7, bank_size: int = 1024, max_attempts: int = 16):
-        if not isinstance(size, int) or size < 5:
-            raise ValueError(f"size must be an int >= 5, got {size!r}")
+        if not isinstance(size, int) or not 5 <= size <= 32:
+            raise ValueError(f"size must be an int in [5, 32] (rows are packed in uint32), got {size!r}")
         if not isinstance(view_size, int) or view_size % 2 == 0 or not 3 <= view_size <= 31:
             raise ValueError(f"view_size must be an odd int in [3, 31], got {view_size!r}")
         if not isinstance(bank_size, int) or bank_size < 1:
@@ -304,12 +333,13 @@ class GridWorld:
         if (optimal >= _INF).any():
             raise ValueError(f"entries {np.flatnonzero(optimal >= _INF).tolist()} are unsolvable")
         bank = Bank(
-            obstacles=jnp.asarray(obstacles),
+            rows=pack_rows(obstacles),
             start=jnp.asarray(starts),
             goal=jnp.asarray(goals),
             heading=jnp.asarray(headings),
             optimal_steps=jnp.asarray(optimal),
             fallback=jnp.zeros(n, bool),
+            width=self.size,
         )
         return EnvParams(**fields, bank=bank)
 
@@ -332,7 +362,7 @@ class GridWorld:
         _, i, (obstacles, start, goal, heading, opt, ok) = jax.lax.while_loop(
             lambda c: ~c[2][-1] & (c[1] <= a), body, (key, jnp.int32(0), init)
         )
-        entry = Bank(obstacles, start, goal, heading, opt, fallback=i > a)
+        entry = Bank(pack_rows(obstacles), start, goal, heading, opt, fallback=i > a, width=s)
         fallback = shared.replace(fallback=jnp.array(True))
         return jax.tree.map(lambda x, y: jnp.where(ok, x, y), entry, fallback)
 
@@ -343,7 +373,7 @@ class GridWorld:
         keys = jax.random.split(key, (2, n))
         zeros2 = jnp.zeros(2, jnp.int32)
         # Never used: pass 0 is not fixed and its fallback attempt (empty map) always succeeds.
-        dummy = Bank(jnp.zeros((s, s), bool), zeros2, zeros2, jnp.int32(0), jnp.int32(0), jnp.array(True))
+        dummy = Bank(jnp.zeros(s, jnp.uint32), zeros2, zeros2, jnp.int32(0), jnp.int32(0), jnp.array(True), s)
         empty_bank = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), dummy)
 
         def one_pass(carry, xs):
@@ -361,13 +391,14 @@ class GridWorld:
         """Deterministic episode from bank entry `index`."""
         b = params.bank
         state = EnvState(
-            obstacles=b.obstacles[index],
+            rows=b.rows[index],
             pos=b.start[index],
             heading=b.heading[index],
             goal=b.goal[index],
             start=b.start[index],
             time=jnp.int32(0),
             optimal_steps=b.optimal_steps[index],
+            width=self.size,
         )
         return self.get_obs(state, params), state
 
@@ -381,9 +412,9 @@ class GridWorld:
         d = jnp.asarray(DIRS)[state.heading]
         occ = lambda rc: jnp.where(
             jnp.all((rc >= 0) & (rc < self.size)),
-            state.obstacles[rc[0].clip(0, self.size - 1), rc[1].clip(0, self.size - 1)],
-            True,
-        )
+            (state.rows[rc[0].clip(0, self.size - 1)] >> rc[1].clip(0, self.size - 1).astype(jnp.uint32)) & 1,
+            1,
+        ).astype(bool)
         target = state.pos + d
         diagonal = jnp.all(d != 0)
         blocked = occ(target) | (
@@ -432,22 +463,23 @@ class GridWorld:
         """{"image": f32[v, v, 2] top-down depth patch (ch 0 depth return, ch 1 seen free space), "vector":
         f32[6] = [x, y, cos theta, sin theta, dx, dy], positions / displacements divided by size - 1}."""
         v, s = self.view_size, self.size
-        cells = state.pos + jnp.asarray(self._offsets)
-        inside = jnp.all((cells >= 0) & (cells < s), axis=-1)
-        occ = jnp.where(inside, state.obstacles[cells[:, 0].clip(0, s - 1), cells[:, 1].clip(0, s - 1)], True)
-        # A cell is hidden when an obstacle lies on its line of sight (static index table; last slot = never).
-        hidden = jnp.any(jnp.append(occ, False)[jnp.asarray(self._occluders)], axis=-1) & (
-            params.occlusion > 0
-        )
+        span = jnp.arange(-(v // 2), v // 2 + 1)
+        r, c = state.pos[0] + span, state.pos[1] + span
+        # Off-map cells read as obstacles (walls): all-ones rows, and a column mask.
+        row_bits = jnp.where((r >= 0) & (r < s), state.rows[r.clip(0, s - 1)], jnp.uint32(0xFFFFFFFF))
+        bits = (row_bits[:, None] >> c.clip(0, s - 1).astype(jnp.uint32)[None, :]) & 1
+        occ = jnp.where(((c >= 0) & (c < s))[None, :], bits == 1, True).ravel()
+        # A cell is hidden when an obstacle lies on its line of sight: occ @ occluder matrix (0/1, exact).
+        hidden = (occ.astype(jnp.float32) @ jnp.asarray(self._occluders)) > 0
+        hidden = hidden & (params.occlusion > 0)
         depth = jnp.where(occ & ~hidden, jnp.asarray(self._depth), 0.0)
         free = (~occ & ~hidden).astype(jnp.float32)
         image = jnp.stack([depth, free], axis=-1).reshape(v, v, 2)
-        angle = state.heading.astype(jnp.float32) * (math.pi / 4)
         scale = 1.0 / (s - 1)
         vector = jnp.concatenate(
             [
                 state.pos[::-1].astype(jnp.float32) * scale,
-                jnp.stack([jnp.cos(angle), jnp.sin(angle)]),
+                jnp.asarray(_HEADING_COS_SIN)[state.heading],
                 (state.goal - state.pos)[::-1].astype(jnp.float32) * scale,
             ]
         )
@@ -464,8 +496,8 @@ class GridWorld:
 
 def _sensor_tables(view_size: int):
     """Static tables of the depth patch: offsets int32[V, 2] (row-major over the patch), occluders
-    int32[V, L] (patch indices on each cell's line of sight from the robot's centre, padded with V), and the
-    depth value of a return at each cell, 1 - distance / (r * sqrt(2) + 1): nearer obstacles read higher."""
+    f32[V, V] (occluders[p, c] = 1 if patch cell p lies on cell c's line of sight from the robot's centre),
+    and the depth value of a return at each cell, 1 - distance / (r * sqrt(2) + 1): nearer reads higher."""
     r = view_size // 2
     offsets = np.array([(i, j) for i in range(-r, r + 1) for j in range(-r, r + 1)], np.int32)
     index = {tuple(o): k for k, o in enumerate(offsets.tolist())}
@@ -474,9 +506,8 @@ def _sensor_tables(view_size: int):
     for i, j in offsets.tolist():
         cells = {tuple(c) for c in np.floor(np.outer(t, (i, j)) + 0.5).astype(int).tolist()}
         lines.append(sorted(index[c] for c in cells - {(0, 0), (i, j)}))
-    width = max(1, max(len(x) for x in lines))
-    occluders = np.full((len(offsets), width), len(offsets), np.int32)
+    occluders = np.zeros((len(offsets), len(offsets)), np.float32)
     for k, line in enumerate(lines):
-        occluders[k, : len(line)] = line
+        occluders[line, k] = 1.0
     depth = 1.0 - np.linalg.norm(offsets, axis=1) / (r * math.sqrt(2.0) + 1.0)
     return offsets, occluders, depth.astype(np.float32)

@@ -314,10 +314,15 @@ def test_reset_to_and_vmap_match_unbatched(env, fns, params):
     obs_b, state_b = fns["reset_b"](keys, params)
     actions = jnp.array([0, 1, 2, 0], jnp.int32)
     out_b = fns["step_b"](keys, state_b, actions, params)
+    reset1 = jax.jit(env.reset)
     for i in range(4):
-        with jax.disable_jit():
-            obs_i, state_i = env.reset(keys[i], params)
-            out_i = env.step(keys[i], state_i, actions[i], params)
+        if i == 0:  # one eager (no-jit) pass; jitted unbatched calls for the rest
+            with jax.disable_jit():
+                obs_i, state_i = env.reset(keys[i], params)
+                out_i = env.step(keys[i], state_i, actions[i], params)
+        else:
+            obs_i, state_i = reset1(keys[i], params)
+            out_i = fns["step1"](keys[i], state_i, actions[i], params)
         for x, y in zip(jax.tree.leaves((obs_i, state_i)), jax.tree.leaves((obs_b, state_b)), strict=True):
             np.testing.assert_allclose(np.asarray(x), np.asarray(y)[i], rtol=1e-6)
         for x, y in zip(jax.tree.leaves(out_i), jax.tree.leaves(out_b), strict=True):
