@@ -129,7 +129,9 @@ def moving_average(x: Sequence[float], window: int = 20) -> np.ndarray:
     return (c[n] - c[lo]) / (n - lo)
 
 
-def convergence_episode(returns: Sequence[float], window: int = 20, tail: float = 0.1, frac: float = 0.9) -> int:
+def convergence_episode(
+    returns: Sequence[float], window: int = 20, tail: float = 0.1, frac: float = 0.9
+) -> int:
     """First episode (1-based) from which the `window`-episode moving average stays at or above
     start + frac * (plateau - start) for the rest of training.
 

@@ -90,9 +90,17 @@ class HParams:
     env: Any
     lr: jax.Array
     gamma: jax.Array
+    double_q: jax.Array  # f32 1 = Double-DQN target (the paper, all variants); 0 = classic max_a' target
 
 
-def make_hparams(replay_params: replay.ReplayParams, env_params: Any, lr: float = 1e-3, gamma: float = 0.99):
+def make_hparams(
+    replay_params: replay.ReplayParams,
+    env_params: Any,
+    lr: float = 1e-3,
+    gamma: float = 0.99,
+    double_q: bool = True,
+) -> HParams:
+    """Validated per-agent hyper-parameters (Table 2 defaults)."""
     if not (isinstance(lr, int | float) and lr > 0):
         raise ValueError(f"lr={lr!r} must be a number > 0")
     if not (isinstance(gamma, int | float) and 0.0 <= gamma <= 1.0):
@@ -102,6 +110,7 @@ def make_hparams(replay_params: replay.ReplayParams, env_params: Any, lr: float 
         env=env_params,
         lr=jnp.asarray(lr, jnp.float32),
         gamma=jnp.asarray(gamma, jnp.float32),
+        double_q=jnp.asarray(float(bool(double_q)), jnp.float32),
     )
 
 
@@ -258,14 +267,19 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
             nonfinite_at=jnp.full((2,), -1, jnp.int32),
         )
 
-    def td_and_loss(params, target_params, tr: Transition, weights, gamma):
+    def td_errors(q_tm1, tr: Transition, q_t_online, q_t_target, hp: HParams):
+        # double_q = 0 selects the next action with the target net itself: the classic DQN max target.
+        q_t_select = jnp.where(hp.double_q > 0, q_t_online, q_t_target)
+        discount = hp.gamma * (1.0 - tr.terminated.astype(jnp.float32))
+        return jax.vmap(losses.double_q_td_error)(
+            q_tm1, tr.action, tr.reward, discount, q_t_select, q_t_target
+        )
+
+    def td_and_loss(params, target_params, tr: Transition, weights, hp: HParams):
         q_tm1 = q_apply(params, tr.obs)
         q_t_online = q_apply(params, tr.next_obs)
         q_t_target = q_apply(target_params, tr.next_obs)
-        discount = gamma * (1.0 - tr.terminated.astype(jnp.float32))
-        td = jax.vmap(losses.double_q_td_error)(
-            q_tm1, tr.action, tr.reward, discount, q_t_online, q_t_target
-        )
+        td = td_errors(q_tm1, tr, q_t_online, q_t_target, hp)
         return losses.weighted_td_loss(td, weights), (td, q_tm1)
 
     grad_fn = jax.value_and_grad(td_and_loss, has_aux=True)
@@ -273,7 +287,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
     def learn(s: AgentState, hp: HParams, key, can_learn):
         rp = hp.replay.replace(beta=beta_at(s.episode, config))
         smp = replay.sample(key, s.buffer, batch, rp)
-        (loss, (td, q)), grads = grad_fn(s.params, s.target_params, smp.transitions, smp.weights, hp.gamma)
+        (loss, (td, q)), grads = grad_fn(s.params, s.target_params, smp.transitions, smp.weights, hp)
         updates, opt_state = optimizer.update(grads, s.opt_state, s.params)
         params = optax.apply_updates(s.params, updates)
         buffer = replay.update_priorities(s.buffer, smp.indices, td, rp)
@@ -308,10 +322,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         done = terminated | truncated
         tr = Transition(s.obs, action, reward.astype(jnp.float32), next_obs, terminated)
         # 3-4. tier the new transitions by their TD error at insertion (Table 1 steps 2-3)
-        discount = hp.gamma * (1.0 - terminated.astype(jnp.float32))
-        td_new = jax.vmap(losses.double_q_td_error)(
-            q, action, tr.reward, discount, q_apply(s.params, next_obs), q_apply(s.target_params, next_obs)
-        )
+        td_new = td_errors(q, tr, q_apply(s.params, next_obs), q_apply(s.target_params, next_obs), hp)
         buffer = replay.add(s.buffer, tr, td_new, hp.replay)
         s = s.replace(buffer=buffer, key=key)
         # 5-10. sample, update, priorities, target sync
@@ -398,4 +409,3 @@ def is_done(state: AgentState, hp: HParams, config: TrainConfig) -> jax.Array:
 def greedy_action(network, params, obs) -> jax.Array:
     """argmax_a Q(obs, a): the trained policy (Table 1, Output)."""
     return jnp.argmax(network.apply(params, obs), axis=-1)
-

@@ -35,7 +35,9 @@ def test_td_error_and_weighted_loss_hand_computed():
 
 def test_target_carries_no_gradient():
     def f(q_t_target):
-        return losses.double_q_td_error(jnp.zeros(2), jnp.int32(0), 1.0, jnp.float32(0.9), jnp.ones(2), q_t_target)
+        return losses.double_q_td_error(
+            jnp.zeros(2), jnp.int32(0), 1.0, jnp.float32(0.9), jnp.ones(2), q_t_target
+        )
 
     g = jax.grad(f)(jnp.array([1.0, 2.0]))
     np.testing.assert_array_equal(g, [0.0, 0.0])

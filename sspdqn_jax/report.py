@@ -1,0 +1,342 @@
+"""Tables and figures of a run folder, recomputed from its saved metrics: `python -m sspdqn_jax.report DIR`.
+
+A run folder (written by train.py) holds `agents.json` (one label per agent: variant, reward_mode, seed),
+`metrics.npz` (per-episode training records, [agents, episodes]), `eval.npz` (per-test-episode greedy results,
+[agents, test episodes], plus paths for Figure 3) and `latency.json`. This module is the only writer of
+`summary.json`, `table.md` and the figures, so a report can always be regenerated from the raw data.
+"""
+
+import argparse
+import json
+import os
+import tempfile
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from sspdqn_jax import evaluate as ev
+
+VARIANT_ORDER = ("ss_per", "per", "ss", "dqn")
+VARIANT_NAMES = {
+    "ss_per": "SS-PER-DQN (Full)",
+    "per": "w/o SS (PER only)",
+    "ss": "w/o PER (SS only)",
+    "dqn": "w/o Both (DQN)",
+}
+# The paper's Figure 1 styles: DQN grey dashed, PER blue dash-dot, SS yellow dotted, SS-PER red solid.
+STYLE = {
+    "dqn": dict(color="0.45", linestyle="--"),
+    "per": dict(color="tab:blue", linestyle="-."),
+    "ss": dict(color="goldenrod", linestyle=":"),
+    "ss_per": dict(color="tab:red", linestyle="-"),
+}
+SHORT_NAMES = {"ss_per": "SS-PER-DQN", "per": "PER-DQN", "ss": "SS-DQN", "dqn": "DQN"}
+PAPER_REWARD = {"dqn": "sparse", "per": "sparse", "ss": "sparse", "ss_per": "shaped"}
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def atomic_savefig(fig, path: Path) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    fig.savefig(tmp, dpi=120, bbox_inches="tight")
+    os.replace(tmp, path)
+
+
+def load_run(run_dir: Path) -> dict:
+    run_dir = Path(run_dir)
+    agents = json.loads((run_dir / "agents.json").read_text())
+    metrics = dict(np.load(run_dir / "metrics.npz"))
+    evals = dict(np.load(run_dir / "eval.npz")) if (run_dir / "eval.npz").exists() else None
+    lat = run_dir / "latency.json"
+    latency = json.loads(lat.read_text()) if lat.exists() else {}
+    config = json.loads((run_dir / "config.json").read_text()) if (run_dir / "config.json").exists() else {}
+    return dict(agents=agents, metrics=metrics, evals=evals, latency=latency, config=config)
+
+
+def per_agent_stats(run: dict) -> list[dict]:
+    m, evals = run["metrics"], run["evals"]
+    out = []
+    for i, a in enumerate(run["agents"]):
+        written = m["written"][i].astype(bool)
+        ret = m["ret"][i][written]
+        row = dict(a)
+        row["episodes"] = int(written.sum())
+        if len(ret):
+            row["convergence_episode"] = ev.convergence_episode(ret)
+            row["slope_early"], row["slope_late"] = ev.phase_slopes(ret)
+            tail = max(1, len(ret) // 10)
+            row["final_return"] = float(ret[-tail:].mean())
+            row["train_success_final"] = float(m["success"][i][written][-tail:].mean())
+        if evals is not None:
+            row.update(
+                ev.summarize_eval(
+                    {k: evals[k][i] for k in ("success", "collision", "length", "optimal_steps")}
+                )
+            )
+        row["planning_time_ms"] = run["latency"].get(a["variant"], float("nan"))
+        out.append(row)
+    return out
+
+
+METRICS = (
+    ("success_rate", "Success Rate (%)", 100.0),
+    ("path_length", "Avg Path Length (steps)", 1.0),
+    ("convergence_episode", "Convergence Episode", 1.0),
+    ("planning_time_ms", "Planning Time (ms)", 1.0),
+    ("spl", "SPL", 1.0),
+    ("path_ratio", "Path / optimal", 1.0),
+    ("final_return", "Final return", 1.0),
+    ("slope_early", "Slope early", 1.0),
+    ("slope_late", "Slope late", 1.0),
+)
+TESTED = ("success_rate", "path_length", "convergence_episode", "final_return")
+
+
+def group(rows: list[dict]) -> dict:
+    g = defaultdict(list)
+    for r in rows:
+        g[(r["variant"], r["reward_mode"])].append(r)
+    return g
+
+
+def _vals(rs, key):
+    return np.array([r.get(key, np.nan) for r in rs], np.float64)
+
+
+def summarize(rows: list[dict]) -> dict:
+    g = group(rows)
+    summary = {"groups": [], "welch": []}
+    for (variant, mode), rs in sorted(g.items(), key=lambda kv: (VARIANT_ORDER.index(kv[0][0]), kv[0][1])):
+        entry = {"variant": variant, "reward_mode": mode, "seeds": [r["seed"] for r in rs]}
+        for key, _, _ in METRICS:
+            v = _vals(rs, key)
+            f = v[np.isfinite(v)]
+            entry[key] = {
+                "mean": float(f.mean()) if len(f) else None,
+                "std": float(f.std(ddof=1)) if len(f) > 1 else None,
+                "n": int(len(f)),
+            }
+        summary["groups"].append(entry)
+    # Welch's t-test of ss_per against each baseline: same reward mode (the fair comparison) and the paper's
+    # assignment (ss_per shaped vs baselines sparse).
+    for base in ("per", "ss", "dqn"):
+        pairs = [(m, m, "same reward") for m in ("sparse", "shaped")] + [
+            ("shaped", "sparse", "paper assignment")
+        ]
+        for m_full, m_base, kind in pairs:
+            a, b = g.get(("ss_per", m_full)), g.get((base, m_base))
+            if not a or not b:
+                continue
+            for key in TESTED:
+                t, p = ev.welch_t(_vals(a, key), _vals(b, key))
+                summary["welch"].append(
+                    dict(
+                        baseline=base,
+                        ss_per_reward=m_full,
+                        baseline_reward=m_base,
+                        comparison=kind,
+                        metric=key,
+                        t=t,
+                        p=p,
+                        n_ss_per=len(a),
+                        n_baseline=len(b),
+                    )
+                )
+    return summary
+
+
+def _fmt(stat, scale):
+    if stat["mean"] is None:
+        return "n/a"
+    s = f"{stat['mean'] * scale:.3g}" if abs(stat["mean"] * scale) < 1 else f"{stat['mean'] * scale:.1f}"
+    if stat["std"] is not None:
+        s += f" ± {stat['std'] * scale:.2g}"
+    return s
+
+
+def table_markdown(summary: dict, config: dict) -> str:
+    lines = ["# Results (Table 3 layout)", ""]
+    if config:
+        prov = config.get("provenance", {})
+        lines += [
+            f"Run `{config.get('run_name', '?')}`: command `{prov.get('command', '?')}`, commit "
+            f"`{prov.get('git_commit', '?')}`, device {prov.get('device', '?')}, date {prov.get('date', '?')}.",
+            "",
+        ]
+    lines.append("Mean ± std over seeds (n in the seeds column). Convergence: docs/paper-notes.md.")
+    lines.append("")
+    head = ["Variant", "Reward", "Seeds"] + [name for _, name, _ in METRICS]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "---|" * len(head))
+    for e in summary["groups"]:
+        cells = [VARIANT_NAMES.get(e["variant"], e["variant"]), e["reward_mode"], str(len(e["seeds"]))]
+        cells += [_fmt(e[key], scale) for key, _, scale in METRICS]
+        lines.append("| " + " | ".join(cells) + " |")
+    if summary["welch"]:
+        lines += ["", "## Welch's two-tailed t-test: SS-PER-DQN vs each baseline", ""]
+        lines.append("| Baseline | Comparison | SS-PER reward | Baseline reward | Metric | t | p |")
+        lines.append("|---|---|---|---|---|---|---|")
+        for w in summary["welch"]:
+            lines.append(
+                f"| {w['baseline']} | {w['comparison']} | {w['ss_per_reward']} | {w['baseline_reward']} | "
+                f"{w['metric']} | {w['t']:.3g} | {w['p']:.3g} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written_files = []
+    agents, m = run["agents"], run["metrics"]
+    modes = sorted({a["reward_mode"] for a in agents})
+    variants = [v for v in VARIANT_ORDER if any(a["variant"] == v for a in agents)]
+
+    # Figure 1: learning curves, 20-episode smoothing, mean +- std over seeds; one column per reward mode,
+    # return (top) and training success rate (bottom).
+    fig, axes = plt.subplots(2, len(modes), figsize=(6 * len(modes), 7), squeeze=False)
+    for c, mode in enumerate(modes):
+        for v in variants:
+            idx = [i for i, a in enumerate(agents) if a["variant"] == v and a["reward_mode"] == mode]
+            if not idx:
+                continue
+            for r, field in enumerate(("ret", "success")):
+                n = int(min(m["written"][i].sum() for i in idx))
+                if n == 0:
+                    continue
+                curves = np.stack([ev.moving_average(m[field][i][:n].astype(float), 20) for i in idx])
+                mu, sd = curves.mean(0), curves.std(0)
+                x = np.arange(1, n + 1)
+                ax = axes[r, c]
+                ax.plot(x, mu, label=VARIANT_NAMES[v], **STYLE[v])
+                ax.fill_between(x, mu - sd, mu + sd, color=STYLE[v]["color"], alpha=0.15)
+        axes[0, c].set_title(f"{mode} reward")
+        axes[0, c].set_ylabel("episode return (20-ep MA)")
+        axes[1, c].set_ylabel("training success (20-ep MA)")
+        axes[1, c].set_xlabel("episode")
+        axes[0, c].legend(fontsize=8)
+    fig.suptitle("Figure 1: learning curves (mean ± std over seeds)")
+    atomic_savefig(fig, out / "fig1_learning_curves.png")
+    plt.close(fig)
+    written_files.append("fig1_learning_curves.png")
+
+    # Figure 2: success rate, path length, planning time bars.
+    g = group(rows)
+    keys = [k for k in sorted(g, key=lambda k: (VARIANT_ORDER.index(k[0]), k[1]))]
+    if keys and "success_rate" in rows[0]:
+        fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+        labels = [f"{k[0]}\n{k[1]}" for k in keys]
+        for ax, (key, name, scale) in zip(
+            axes,
+            [
+                ("success_rate", "success rate (%)", 100),
+                ("path_length", "path length (steps)", 1),
+                ("planning_time_ms", "planning time (ms)", 1),
+            ],
+            strict=True,
+        ):
+            vals = [_vals(g[k], key) * scale for k in keys]
+            mu = [np.nanmean(v) if np.isfinite(v).any() else 0 for v in vals]
+            sd = [np.nanstd(v) if np.isfinite(v).sum() > 1 else 0 for v in vals]
+            ax.bar(range(len(keys)), mu, yerr=sd, color=[STYLE[k[0]]["color"] for k in keys], capsize=3)
+            ax.set_xticks(range(len(keys)), labels, fontsize=8)
+            ax.set_title(name)
+        fig.suptitle("Figure 2: path planning performance (greedy, test episodes)")
+        atomic_savefig(fig, out / "fig2_performance.png")
+        plt.close(fig)
+        written_files.append("fig2_performance.png")
+
+    # Figure 3: each variant's path on the same test map.
+    evals = run["evals"]
+    if evals is not None and "path" in evals and "fig3_map" in evals:
+        from envs.render import render_paths
+
+        paths = []
+        for v in variants:
+            idx = [
+                i
+                for i, a in enumerate(agents)
+                if a["variant"] == v
+                and a["reward_mode"] == PAPER_REWARD[v]
+                and a["seed"] == agents[0]["seed"]
+            ] or [i for i, a in enumerate(agents) if a["variant"] == v]
+            p = evals["path"][idx[0]]
+            p = p[np.all(np.isfinite(p), axis=-1)]
+            ok = bool(evals["success"][idx[0]][0])
+            if ok:  # the last move lands on the goal; the recorder sees the auto-reset state instead
+                p = np.concatenate([p, np.asarray(evals["fig3_goal"], p.dtype)[None]], axis=0)
+            paths.append((f"{SHORT_NAMES[v]} ({len(p) - 1} steps{'' if ok else ', failed'})", p))
+        render_paths(
+            out / "fig3_paths.png",
+            evals["fig3_map"],
+            start=evals["fig3_start"],
+            goal=evals["fig3_goal"],
+            paths=paths,
+            title="Figure 3: planned paths on one test map",
+        )
+        written_files.append("fig3_paths.png")
+
+    # Figure 4: ablation reward slopes, early and late phase, per reward mode.
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / max(len(keys), 1)
+    for j, k in enumerate(keys):
+        early, late = _vals(g[k], "slope_early"), _vals(g[k], "slope_late")
+        ax.bar(
+            np.arange(2) + j * width,
+            [np.nanmean(early), np.nanmean(late)],
+            width,
+            yerr=[np.nanstd(early), np.nanstd(late)],
+            color=STYLE[k[0]]["color"],
+            capsize=2,
+            label=f"{VARIANT_NAMES[k[0]]} ({k[1]})",
+            hatch="" if k[1] == "shaped" else "//",
+        )
+    ax.set_xticks(np.arange(2) + width * (len(keys) - 1) / 2, ["early (first 40%)", "late (last 60%)"])
+    ax.set_ylabel("reward slope (return / episode)")
+    ax.legend(fontsize=7)
+    ax.set_title("Figure 4: ablation reward slopes")
+    atomic_savefig(fig, out / "fig4_slopes.png")
+    plt.close(fig)
+    written_files.append("fig4_slopes.png")
+    return written_files
+
+
+def make_report(run_dir: str | Path, figures: bool = True) -> dict:
+    """(Re)write summary.json, table.md and the figures of a run folder from its saved data."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "agents.json").exists() or not (run_dir / "metrics.npz").exists():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (agents.json and metrics.npz are missing)")
+    run = load_run(run_dir)
+    rows = per_agent_stats(run)
+    summary = summarize(rows)
+    summary["per_agent"] = rows
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=float))
+    atomic_write_text(run_dir / "table.md", table_markdown(summary, run["config"]))
+    if figures:
+        summary["figures"] = make_figures(run, rows, run_dir)
+    return summary
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run_dir", help="a results/<run> folder written by train.py")
+    p.add_argument("--no-figures", action="store_true", help="tables only")
+    args = p.parse_args(argv)
+    make_report(args.run_dir, figures=not args.no_figures)
+    print((Path(args.run_dir) / "table.md").read_text())
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+import json
+
+import numpy as np
+import pytest
+
+import train
+
+TINY = [
+    "--grid-size", "5", "--density", "0.1", "--episodes", "6", "--max-steps", "15", "--seeds", "1",
+    "--variants", "dqn,ss_per", "--eval-episodes", "8", "--chunk-steps", "40", "--learning-starts", "64",
+    "--buffer", "256", "--batch-size", "16", "--no-progress",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    run_dir = train.run([*TINY, "--out", str(out), "--run-name", "full"])
+    return out, run_dir
+
+
+def test_smoke_run_writes_everything(full_run):
+    _, run_dir = full_run
+    for f in ("config.json", "agents.json", "metrics.npz", "eval.npz", "latency.json", "summary.json",
+              "table.md", "fig1_learning_curves.png", "fig2_performance.png", "fig3_paths.png",
+              "fig4_slopes.png"):  # fmt: skip
+        assert (run_dir / f).exists(), f
+    cfg = json.loads((run_dir / "config.json").read_text())
+    assert cfg["provenance"]["git_commit"] and cfg["provenance"]["device"].startswith("cpu")
+    agents = json.loads((run_dir / "agents.json").read_text())
+    assert [(a["variant"], a["reward_mode"]) for a in agents] == [("dqn", "sparse"), ("ss_per", "shaped")]
+    m = np.load(run_dir / "metrics.npz")
+    assert m["written"].all() and m["ret"].shape == (2, 6)
+    table = (run_dir / "table.md").read_text()
+    assert "SS-PER-DQN (Full)" in table and "w/o Both (DQN)" in table
+
+
+def test_refuses_to_overwrite(full_run):
+    out, _ = full_run
+    with pytest.raises(SystemExit, match="exists"):
+        train.run([*TINY, "--out", str(out), "--run-name", "full"])
+
+
+def test_resume_equals_uninterrupted(full_run):
+    out, run_dir = full_run
+    with pytest.raises(SystemExit, match="stopped after 1 chunks"):
+        train.run([*TINY, "--out", str(out), "--run-name", "cut", "--stop-after-chunks", "1"])
+    part = np.load(out / "cut" / "metrics.npz")
+    assert not part["written"].all(), "the interrupted run must not have finished"
+    train.run(["--resume", "--out", str(out), "--run-name", "cut", "--no-progress"])
+    a, b = np.load(run_dir / "metrics.npz"), np.load(out / "cut" / "metrics.npz")
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    ea, eb = np.load(run_dir / "eval.npz"), np.load(out / "cut" / "eval.npz")
+    np.testing.assert_array_equal(ea["success"], eb["success"])
+
+
+def test_report_regenerates(full_run):
+    from sspdqn_jax import report
+
+    _, run_dir = full_run
+    (run_dir / "table.md").unlink()
+    summary = report.make_report(run_dir, figures=False)
+    assert (run_dir / "table.md").exists() and len(summary["groups"]) == 2
+
+
+@pytest.mark.parametrize(
+    "argv, field",
+    [
+        (["--variants", "dqn,foo"], "--variants"),
+        (["--reward-modes", "dense"], "--reward-modes"),
+        (["--density", "0.95"], "--density"),
+        (["--episodes", "0"], "--episodes"),
+        (["--grid-size", "3"], "--grid-size"),
+    ],
+)
+def test_bad_options_fail_before_compiling(argv, field, tmp_path):
+    with pytest.raises(SystemExit, match=field):
+        train.run([*argv, "--out", str(tmp_path)])
+    assert not any(tmp_path.iterdir()), "nothing may be written for invalid options"

@@ -1,0 +1,140 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs.grid_world import GridWorld
+from sspdqn_jax import replay, trainer
+
+ENV = GridWorld(size=5, bank_size=32)
+CFG = trainer.TrainConfig(
+    n_episodes=8, batch_size=16, buffer_capacity=256, learning_starts=32, chunk_steps=60, target_update_every=5
+)
+
+
+def _hp(variant="ss_per", mode="shaped"):
+    return trainer.make_hparams(replay.PRESETS[variant], ENV.make_params(reward_mode=mode, max_steps=20))
+
+
+@pytest.fixture(scope="module")
+def tr():
+    return trainer.make_train(ENV, CFG, _hp().env)
+
+
+@pytest.fixture(scope="module")
+def chunk(tr):
+    return jax.jit(jax.vmap(tr.run_chunk))
+
+
+@pytest.fixture(scope="module")
+def batch_run(tr, chunk):
+    labels = [("ss_per", "shaped", 0), ("dqn", "sparse", 0), ("ss_per", "shaped", 1)]
+    hps = trainer.stack([_hp(v, m) for v, m, _ in labels])
+    keys = jnp.stack([jax.random.key(s) for *_, s in labels])
+    state = jax.jit(jax.vmap(tr.init))(hps, keys)
+    state = chunk(state, hps)
+    return labels, hps, keys, state
+
+
+def test_config_validation_names_field():
+    with pytest.raises(ValueError, match="batch_size"):
+        trainer.TrainConfig(buffer_capacity=10, batch_size=64)
+    with pytest.raises(ValueError, match="eps_decay"):
+        trainer.TrainConfig(eps_decay=1.5)
+    with pytest.raises(ValueError, match="learning_starts"):
+        trainer.TrainConfig(learning_starts=20_000)
+    with pytest.raises(ValueError, match="lr"):
+        trainer.make_hparams(replay.PRESETS["dqn"], None, lr=-1.0)
+    with pytest.raises(ValueError, match="gamma"):
+        trainer.make_hparams(replay.PRESETS["dqn"], None, gamma=1.5)
+
+
+def test_epsilon_and_beta_schedules():
+    c = trainer.TrainConfig(n_episodes=1000)
+    eps = np.asarray(trainer.epsilon_at(jnp.arange(1000), c))
+    np.testing.assert_allclose(eps[:3], [1.0, 0.995, 0.995**2], rtol=1e-6)
+    assert eps.min() == pytest.approx(0.01) and np.all(np.diff(eps) <= 0)
+    beta = np.asarray(trainer.beta_at(jnp.array([0, 333, 999, 5000]), c))
+    np.testing.assert_allclose(beta, [0.4, 0.4 + 0.6 * 333 / 999, 1.0, 1.0], rtol=1e-6)
+
+
+def test_seeds_differ_and_shared_seed_is_paired(batch_run):
+    _, _, _, s = batch_run
+    p = jax.tree.leaves(s.params)[0]
+    init_maps = np.asarray(s.env_params.bank.obstacles)
+    assert not np.array_equal(init_maps[0], init_maps[2]), "different seeds must get different maps"
+    assert np.array_equal(init_maps[0], init_maps[1]), "agents of one seed share maps (paired comparison)"
+    assert not np.allclose(p[0], p[2]), "different seeds must train different networks"
+    # exploration streams differ: the replay contents differ between seeds
+    acts = np.asarray(s.buffer.storage.action)
+    assert not np.array_equal(acts[0], acts[2])
+
+
+def test_vmap_equals_single_agent(tr, batch_run):
+    labels, hps, keys, s = batch_run
+    i = 1
+    hp_i = jax.tree.map(lambda x: x[i], hps)
+    single = jax.jit(tr.run_chunk)(jax.jit(tr.init)(hp_i, keys[i]), hp_i)
+    for a, b in zip(jax.tree.leaves(single.params), jax.tree.leaves(s.params), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=2e-4, atol=2e-5)
+    np.testing.assert_array_equal(single.metrics.length, s.metrics.length[i])
+    np.testing.assert_array_equal(single.buffer.storage.action, s.buffer.storage.action[i])
+
+
+def test_learning_happens_and_metrics_recorded(batch_run):
+    _, _, _, s = batch_run
+    assert np.all(np.asarray(s.n_updates) > 0)
+    w = np.asarray(s.metrics.written)
+    assert w[:, 0].all()
+    # every recorded episode length is within [1, max_steps]
+    lens = np.asarray(s.metrics.length)[w]
+    assert lens.min() >= 1 and lens.max() <= 20
+    assert np.all(np.asarray(s.metrics.tier_sizes)[w].sum(-1) <= CFG.buffer_capacity)
+
+
+def test_target_sync_every_c_updates(tr):
+    hp = _hp()
+    s = jax.jit(tr.init)(hp, jax.random.key(3))
+    step = jax.jit(lambda s: tr.run_chunk(s, hp))
+    synced_seen = unsynced_seen = False
+    for _ in range(4):
+        s = step(s)
+        n = int(s.n_updates)
+        same = all(
+            np.array_equal(a, b)
+            for a, b in zip(jax.tree.leaves(s.params), jax.tree.leaves(s.target_params), strict=True)
+        )
+        if n > 0 and n % CFG.target_update_every == 0:
+            assert same
+            synced_seen = True
+        elif n > 0:
+            assert not same
+            unsynced_seen = True
+    assert unsynced_seen or synced_seen
+
+
+def test_finished_agents_stop_learning(tr, chunk):
+    hps = trainer.stack([_hp(), _hp()])
+    cfg_short = trainer.TrainConfig(**{**CFG.__dict__, "n_episodes": 2})
+    tr2 = trainer.make_train(ENV, cfg_short, _hp().env)
+    s = jax.jit(jax.vmap(tr2.init))(hps, jnp.stack([jax.random.key(0), jax.random.key(1)]))
+    ch = jax.jit(jax.vmap(tr2.run_chunk))
+    s = ch(s, hps)
+    s = ch(s, hps)
+    assert np.all(np.asarray(s.episode) == 2)
+    before = int(s.n_updates[0])
+    s2 = ch(s, hps)
+    assert int(s2.n_updates[0]) == before
+    np.testing.assert_array_equal(jax.tree.leaves(s2.params)[0], jax.tree.leaves(s.params)[0])
+
+
+def test_one_xla_program_without_host_callbacks(tr):
+    hp = _hp()
+    s = jax.jit(tr.init)(hp, jax.random.key(0))
+    lowered = jax.jit(tr.run_chunk).lower(s, hp)
+    text = lowered.as_text()
+    assert "callback" not in text.lower()
+    hlo = lowered.compile().as_text()
+    assert "host_callback" not in hlo and "xla_python" not in hlo
+    # the scanned step is a single while loop inside one module
+    assert text.count("func.func public @main") == 1

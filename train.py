@@ -1,0 +1,420 @@
+"""Train SS-PER-DQN and its baselines: seed sweeps and ablation grids as one jitted, vmapped program.
+
+    python train.py                                  # small default, minutes on a CPU
+    python train.py --preset paper --env grid        # the paper's Table 3 protocol (GPU)
+    python train.py --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --seeds 5
+
+Every (variant x reward mode x seed) combination is one agent; all agents train in one XLA program, vmapped.
+Writes results/<run>/: config.json (with provenance), agents.json, metrics.npz, eval.npz, latency.json,
+summary.json, table.md and figures (see sspdqn_jax/report.py). `--resume` continues an interrupted run from its
+last checkpoint to the same final numbers.
+"""
+
+import argparse
+import datetime
+import importlib.metadata
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+VARIANTS = ("dqn", "per", "ss", "ss_per")
+REWARD_MODES = ("sparse", "shaped")
+PAPER_REWARD = {"dqn": "sparse", "per": "sparse", "ss": "sparse", "ss_per": "shaped"}
+SMALL_DEFAULT = dict(
+    env="grid",
+    variants="dqn,ss_per",
+    reward_modes="paper",
+    seeds=2,
+    episodes=300,
+    max_steps=100,
+    grid_size=10,
+    density=0.1,
+    learning_starts=500,
+    chunk_steps=500,
+    eval_episodes=100,
+)
+PAPER = dict(
+    variants="dqn,per,ss,ss_per",
+    reward_modes="sparse,shaped",
+    seeds=5,
+    episodes=1000,
+    max_steps=500,
+    grid_size=20,
+    density=0.2,
+    learning_starts=1000,
+    chunk_steps=2000,
+    eval_episodes=200,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    a = p.add_argument
+    a(
+        "--preset",
+        choices=["small", "paper"],
+        default="small",
+        help="'small': a CPU-sized default; 'paper': Table 3's protocol (4 variants x both reward modes x 5 seeds x "
+        "1,000 episodes x <= 500 steps, 20x20 grid at density 0.2, 200 test episodes). Explicit flags override it.",
+    )
+    a("--env", choices=["grid", "lidar"], default=None, help="environment (default grid)")
+    a("--scenario", choices=["static", "dynamic"], default="static", help="lidar scenario")
+    a("--variants", default=None, help=f"comma list from {','.join(VARIANTS)}")
+    a(
+        "--reward-modes",
+        default=None,
+        help="comma list from sparse,shaped (each variant runs with each), or 'paper': the paper's assignment "
+        "(baselines sparse, ss_per shaped)",
+    )
+    a("--seeds", type=int, default=None, help="number of seeds per (variant, reward mode)")
+    a("--seed-start", type=int, default=0, help="first seed")
+    a("--episodes", type=int, default=None, help="training episodes per agent")
+    a("--max-steps", type=int, default=None, help="max steps per episode")
+    a("--grid-size", type=int, default=None, help="grid side length (grid env)")
+    a("--density", type=float, default=None, help="obstacle density in [0, 0.9) (grid env)")
+    a("--fixed-map", action="store_true", help="keep one map per agent across episodes (grid env)")
+    a("--n-envs", type=int, default=1, help="envs per agent (1 = the paper's protocol)")
+    a("--batch-size", type=int, default=64, help="mini-batch size B")
+    a("--buffer", type=int, default=10_000, help="replay capacity")
+    a("--learning-starts", type=int, default=None, help="transitions stored before the first update")
+    a("--lr", type=float, default=1e-3, help="Adam learning rate")
+    a("--gamma", type=float, default=0.99, help="discount factor")
+    a("--target-update", type=int, default=100, help="hard target sync every C gradient updates")
+    a("--eps-decay", type=float, default=0.995, help="per-episode epsilon decay")
+    a("--chunk-steps", type=int, default=None, help="env steps per jitted chunk (host acts between chunks)")
+    a("--eval-episodes", type=int, default=None, help="greedy test episodes per agent")
+    a("--out", default="results", help="parent folder of run folders")
+    a("--run-name", default=None, help="run folder name (default: derived from the settings)")
+    a("--overwrite", action="store_true", help="replace an existing run folder")
+    a("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
+    a("--no-figures", action="store_true", help="skip the figures")
+    a("--no-progress", action="store_true", help="no progress bar")
+    a(
+        "--stop-after-chunks",
+        type=int,
+        default=None,
+        help="stop after N chunks, as an interruption would (tests)",
+    )
+    return p
+
+
+def resolve(args: argparse.Namespace) -> argparse.Namespace:
+    """Fill unset options from the preset, then validate everything before anything compiles."""
+    base = dict(SMALL_DEFAULT)
+    if args.preset == "paper":
+        base.update(PAPER)
+    for k, v in base.items():
+        if getattr(args, k, None) is None:
+            setattr(args, k, v)
+    errors = []
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    bad = [v for v in variants if v not in VARIANTS]
+    if not variants or bad:
+        errors.append(f"--variants: {bad or 'empty'} not in {VARIANTS}")
+    if args.reward_modes != "paper":
+        modes = [m.strip() for m in args.reward_modes.split(",") if m.strip()]
+        badm = [m for m in modes if m not in REWARD_MODES]
+        if not modes or badm:
+            errors.append(f"--reward-modes: {badm or 'empty'} not in {REWARD_MODES} (or 'paper')")
+    for name, lo in (
+        ("seeds", 1),
+        ("episodes", 1),
+        ("max_steps", 1),
+        ("eval_episodes", 1),
+        ("n_envs", 1),
+        ("grid_size", 5),
+        ("chunk_steps", 1),
+    ):
+        if getattr(args, name) < lo:
+            errors.append(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= {lo}")
+    if args.seed_start < 0:
+        errors.append(f"--seed-start={args.seed_start} must be >= 0")
+    if not 0.0 <= args.density < 0.9:
+        errors.append(f"--density={args.density} must be in [0, 0.9)")
+    if errors:
+        raise SystemExit("train.py: invalid options:\n  " + "\n  ".join(errors))
+    args.variant_list = variants
+    return args
+
+
+def agent_labels(args) -> list[dict]:
+    labels = []
+    for v in args.variant_list:
+        modes = [PAPER_REWARD[v]] if args.reward_modes == "paper" else args.reward_modes.split(",")
+        for m in modes:
+            for s in range(args.seed_start, args.seed_start + args.seeds):
+                labels.append(dict(variant=v, reward_mode=m.strip(), seed=s))
+    return labels
+
+
+def make_env(args):
+    if args.env == "grid":
+        from envs.grid_world import GridWorld
+
+        env = GridWorld(size=args.grid_size)
+
+        def params_for(mode):
+            return env.make_params(
+                reward_mode=mode,
+                obstacle_density=args.density,
+                fixed_map=args.fixed_map,
+                max_steps=args.max_steps,
+            )
+    else:
+        from envs.lidar_nav import LidarNav
+
+        env = LidarNav(scenario=args.scenario)
+
+        def params_for(mode):
+            return env.make_params(reward_mode=mode, max_steps=args.max_steps)
+
+    return env, params_for
+
+
+def provenance() -> dict:
+    import jax
+
+    def git(*cmd):
+        try:
+            return subprocess.run(
+                ["git", *cmd], capture_output=True, text=True, timeout=10, cwd=Path(__file__).parent
+            ).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    versions = {}
+    for pkg in ("jax", "jaxlib", "flax", "optax", "chex", "mujoco", "mujoco-mjx", "numpy"):
+        try:
+            versions[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    d = jax.devices()[0]
+    return dict(
+        command=" ".join(["python", *sys.argv]),
+        git_commit=git("rev-parse", "HEAD") or "unknown",
+        git_dirty=bool(git("status", "--porcelain", "--untracked-files=no")),
+        device=f"{d.platform}: {getattr(d, 'device_kind', '?')} x{jax.device_count()}",
+        date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        versions=versions,
+        python=sys.version.split()[0],
+    )
+
+
+def atomic_write_json(path: Path, obj) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=1, default=float)
+    os.replace(tmp, path)
+
+
+def atomic_savez(path: Path, **arrays) -> None:
+    import numpy as np
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    with os.fdopen(fd, "wb") as f:
+        np.savez(f, **arrays)
+    os.replace(tmp, path)
+
+
+def run(argv=None) -> Path:
+    args = build_parser().parse_args(argv)
+    if args.resume:
+        # A resumed run takes every setting from its own config.json, whatever else the command line says.
+        if not args.run_name:
+            raise SystemExit("train.py: --resume needs --run-name (the folder under --out to continue)")
+        cfg_path = Path(args.out) / args.run_name / "config.json"
+        if not cfg_path.exists():
+            raise SystemExit(f"train.py: --resume: {cfg_path} not found")
+        saved = json.loads(cfg_path.read_text())["args"]
+        saved.update(
+            resume=True,
+            stop_after_chunks=args.stop_after_chunks,
+            no_progress=args.no_progress,
+            out=args.out,
+            run_name=args.run_name,
+        )
+        args = argparse.Namespace(**saved)
+    args = resolve(args)
+    run_name = args.run_name or (
+        f"{args.env}{'-' + args.scenario if args.env == 'lidar' else ''}-{args.preset}-"
+        f"{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    )
+    run_dir = Path(args.out) / run_name
+    if run_dir.exists() and not (args.resume or args.overwrite):
+        raise SystemExit(
+            f"train.py: {run_dir} exists; pass --resume to continue it or --overwrite to replace it"
+        )
+    if args.resume and not (run_dir / "checkpoints" / "state.npz").exists():
+        raise SystemExit(f"train.py: --resume: no checkpoint in {run_dir / 'checkpoints'}")
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from sspdqn_jax import replay, report, trainer
+    from sspdqn_jax.evaluate import decision_latency_ms, make_evaluate
+
+    labels = agent_labels(args)
+    env, params_for = make_env(args)
+    config = trainer.TrainConfig(
+        n_episodes=args.episodes,
+        batch_size=args.batch_size,
+        buffer_capacity=args.buffer,
+        learning_starts=args.learning_starts,
+        target_update_every=args.target_update,
+        n_envs=args.n_envs,
+        chunk_steps=args.chunk_steps,
+        eps_decay=args.eps_decay,
+    )
+    env_params = {m: params_for(m) for m in {lab["reward_mode"] for lab in labels}}
+    hps = trainer.stack(
+        [
+            trainer.make_hparams(
+                replay.PRESETS[lab["variant"]], env_params[lab["reward_mode"]], args.lr, args.gamma
+            )
+            for lab in labels
+        ]
+    )
+    # Common random numbers: agents that share a seed share network init, maps and exploration stream, so
+    # variant comparisons are paired; different seeds differ in all three.
+    keys = jnp.stack([jax.random.key_data(jax.random.key(lab["seed"])) for lab in labels])
+    keys = jax.random.wrap_key_data(keys)
+
+    if args.overwrite and not args.resume and run_dir.exists():
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "checkpoints").mkdir(exist_ok=True)
+    cfg = dict(
+        run_name=run_name,
+        args={k: v for k, v in vars(args).items() if k != "variant_list"},
+        train_config=config.__dict__,
+        provenance=provenance(),
+    )
+    atomic_write_json(run_dir / "config.json", cfg)
+    atomic_write_json(run_dir / "agents.json", labels)
+
+    tr = trainer.make_train(env, config, example_env_params=next(iter(env_params.values())))
+    init = jax.jit(jax.vmap(tr.init))
+    chunk = jax.jit(jax.vmap(tr.run_chunk), donate_argnums=0)
+    state = init(hps, keys)
+    n_chunks = 0
+    cap_steps = args.episodes * args.max_steps
+    max_chunks = -(-cap_steps // (args.chunk_steps * args.n_envs)) + 1
+    n_agents, total_eps = len(labels), len(labels) * args.episodes
+
+    def save_metrics(st):
+        m = jax.device_get(st.metrics)
+        atomic_savez(run_dir / "metrics.npz", **{k: np.asarray(v) for k, v in m.__dict__.items()})
+
+    def save_checkpoint(st, n_done):
+        # PRNG keys are saved as their raw data and re-wrapped on load.
+        host = [
+            np.asarray(jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
+            for x in jax.tree.leaves(st)
+        ]
+        atomic_savez(
+            run_dir / "checkpoints" / "state.npz", n_chunks=n_done, **{f"a{i}": x for i, x in enumerate(host)}
+        )
+
+    def load_checkpoint(template):
+        ck = np.load(run_dir / "checkpoints" / "state.npz")
+        tl, td = jax.tree.flatten(template)
+        if len(tl) != len(ck.files) - 1:
+            raise SystemExit(f"train.py: --resume: checkpoint in {run_dir} does not match these settings")
+        leaves = [
+            jax.random.wrap_key_data(jnp.asarray(ck[f"a{i}"]))
+            if jnp.issubdtype(t.dtype, jax.dtypes.prng_key)
+            else jnp.asarray(ck[f"a{i}"], t.dtype)
+            for i, t in enumerate(tl)
+        ]
+        return jax.tree.unflatten(td, leaves), int(ck["n_chunks"])
+
+    if args.resume:
+        state, n_chunks = load_checkpoint(state)
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total_eps, unit="ep", desc=f"{n_agents} agents", dynamic_ncols=True)
+    t0 = time.time()
+    while n_chunks < max_chunks:
+        if args.stop_after_chunks is not None and n_chunks >= args.stop_after_chunks:
+            raise SystemExit(
+                f"train.py: stopped after {n_chunks} chunks (--stop-after-chunks); --resume continues"
+            )
+        done = np.asarray(trainer.is_done(state, hps, config))
+        if done.all():
+            break
+        state = chunk(state, hps)
+        n_chunks += 1
+        episodes = np.asarray(state.episode)
+        if bar is not None:
+            m = state.metrics
+            recent = np.asarray(m.success)[:, :][np.asarray(m.written)]
+            bar.n = int(episodes.sum())
+            bar.set_postfix(success=f"{recent[-50 * n_agents :].mean() if recent.size else 0:.2f}")
+            bar.refresh()
+        save_checkpoint(state, n_chunks)
+        save_metrics(state)
+        bad = np.asarray(state.nonfinite)
+        if bad.any():
+            at = np.asarray(state.nonfinite_at)
+            msgs = [
+                f"agent {i} ({labels[i]['variant']}, {labels[i]['reward_mode']}, seed {labels[i]['seed']}): "
+                f"episode {at[i, 0]}, step {at[i, 1]}"
+                for i in np.nonzero(bad)[0]
+            ]
+            raise SystemExit(
+                "train.py: non-finite loss or Q-values; metrics so far are in "
+                f"{run_dir}:\n  " + "\n  ".join(msgs)
+            )
+    if bar is not None:
+        bar.close()
+    train_seconds = time.time() - t0
+    save_metrics(state)
+
+    # Greedy evaluation on the same test episodes for every agent (paired comparison).
+    evaluate = make_evaluate(env, tr.network, n_episodes=args.eval_episodes, max_steps=args.max_steps)
+    eval_key = jax.random.key(10_000 + args.seed_start)
+    ev = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(state.params, state.env_params, eval_key)
+    ev = {k: np.asarray(v) for k, v in ev.items()}
+    if args.env == "grid":
+        # Figure 3: every agent's path on test map 0 (the same map for all agents of a seed).
+        ev1 = make_evaluate(env, tr.network, n_episodes=1, max_steps=args.max_steps, record_path=True)
+        p = jax.jit(jax.vmap(ev1, in_axes=(0, 0, None)))(state.params, state.env_params, eval_key)
+        ev["path"] = np.asarray(p["path"][:, 0])
+        test_params = env.refresh_bank(
+            jax.random.split(eval_key)[0], jax.tree.map(lambda x: x[0], state.env_params)
+        )
+        _, s0 = env.reset_to(test_params, 0)
+        ev["fig3_map"], ev["fig3_start"], ev["fig3_goal"] = (
+            np.asarray(s0.obstacles),
+            np.asarray(s0.pos),
+            np.asarray(s0.goal),
+        )
+    atomic_savez(run_dir / "eval.npz", **ev)
+    # Planning time: one jitted greedy decision at batch 1, per variant (seed-0 network).
+    obs0, _ = env.reset(jax.random.key(0), next(iter(env_params.values())))
+    latency = {}
+    for v in args.variant_list:
+        i = next(j for j, lab in enumerate(labels) if lab["variant"] == v)
+        latency[v] = decision_latency_ms(tr.network, jax.tree.map(lambda x: x[i], state.params), obs0)
+    atomic_write_json(run_dir / "latency.json", latency)
+    cfg["train_seconds"] = train_seconds
+    cfg["chunks"] = n_chunks
+    atomic_write_json(run_dir / "config.json", cfg)
+    report.make_report(run_dir, figures=not args.no_figures)
+    print(f"\nwrote {run_dir}  (training {train_seconds:.0f} s)")
+    print((run_dir / "table.md").read_text())
+    return run_dir
+
+
+if __name__ == "__main__":
+    run()
