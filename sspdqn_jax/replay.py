@@ -45,6 +45,7 @@ __all__ = [
     "add",
     "can_sample",
     "capacity_of",
+    "slot_tiers",
     "expected_batch_share",
     "init",
     "make_params",
@@ -67,14 +68,15 @@ _SEARCH_METHODS = ("scan", "scan_unrolled", "sort", "compare_all")
 class ReplayState:
     """Replay buffer state. Capacity C = leading size of `storage`; slots padded to n_blocks * block_size.
 
+    Slot i lives at block i // block_size, position i % block_size.
+
     Attributes:
       storage: transition pytree, each leaf [C, ...].
-      priority: f32[n_blocks, block_size] p_i = |delta_i| + epsilon (or the max priority at insertion).
-      pa: f32[n_blocks, block_size] cached p_i^alpha (alpha of the call that wrote the slot).
-      tier: i32[n_blocks, block_size] 0 = H, 1 = M, 2 = L.
-      valid: bool[n_blocks, block_size] slot holds a transition (padding slots are never valid).
-      block_mass: f32[3, n_blocks] exact sum of pa over the valid slots of each tier in each block.
-      block_count: i32[3, n_blocks] number of valid slots of each tier in each block.
+      priority: f32[n_blocks, block_size] p_i = |delta_i| + epsilon (max priority at insertion); 0 = unwritten.
+      pa: f32[3, n_blocks, block_size] p_i^alpha in the row of the slot's tier, 0 in the other two rows and
+        on unwritten slots: tier membership and validity are `pa > 0`, and one gather gives a tier's row.
+      block_mass: f32[3, n_blocks] sum of `pa` over each block, recomputed from the leaves on every write.
+      block_count: i32[3, n_blocks] number of slots of each tier in each block.
       insert_pos: i32[] next slot to write (FIFO ring).
       count: i32[] number of valid slots, min(total added, C).
       max_priority: f32[] largest priority seen so far (initial priority of new transitions, step 4).
@@ -84,8 +86,6 @@ class ReplayState:
     storage: Any
     priority: jax.Array
     pa: jax.Array
-    tier: jax.Array
-    valid: jax.Array
     block_mass: jax.Array
     block_count: jax.Array
     insert_pos: jax.Array
@@ -130,13 +130,10 @@ def init(example_transition: Any, capacity: int = 10_000, block_size: int | None
     storage = jax.tree.map(
         lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example_transition
     )
-    grid = (n_blocks, block_size)
     return ReplayState(
         storage=storage,
-        priority=jnp.zeros(grid, jnp.float32),
-        pa=jnp.zeros(grid, jnp.float32),
-        tier=jnp.full(grid, TIER_L, jnp.int32),
-        valid=jnp.zeros(grid, bool),
+        priority=jnp.zeros((n_blocks, block_size), jnp.float32),
+        pa=jnp.zeros((NUM_TIERS, n_blocks, block_size), jnp.float32),
         block_mass=jnp.zeros((NUM_TIERS, n_blocks), jnp.float32),
         block_count=jnp.zeros((NUM_TIERS, n_blocks), jnp.int32),
         insert_pos=jnp.zeros((), jnp.int32),
@@ -154,21 +151,28 @@ def tier_of(td_errors: jax.Array, params: ReplayParams) -> jax.Array:
     )
 
 
+def slot_tiers(state: ReplayState) -> jax.Array:
+    """i32[C] tier of every slot (0 = H, 1 = M, 2 = L), -1 for unwritten slots."""
+    cap = capacity_of(state)
+    member = state.pa.reshape(NUM_TIERS, -1)[:, :cap] > 0
+    return jnp.where(jnp.any(member, axis=0), jnp.argmax(member, axis=0), -1).astype(jnp.int32)
+
+
+def _alpha_power(p: jax.Array, alpha: jax.Array) -> jax.Array:
+    # Floored at the smallest normal float so a valid slot never reads as empty (flush-to-zero).
+    return jnp.maximum(p**alpha, jnp.finfo(jnp.float32).tiny)
+
+
 def _refresh_blocks(state: ReplayState, blocks: jax.Array) -> ReplayState:
     """Recomputes per-tier mass and count of the given blocks from their leaves (duplicates are harmless).
 
     When at least n_blocks blocks are touched (a static fact of the shapes) all blocks are recomputed
     instead, which costs 3 C rather than 3 n sqrt(C) and keeps a big `add` within memory.
     """
-    n_blocks = state.pa.shape[0]
-    whole = blocks.shape[0] >= n_blocks
-    if whole:
-        pa, tier, valid = state.pa, state.tier, state.valid  # [nb, bs]
-    else:
-        pa, tier, valid = state.pa[blocks], state.tier[blocks], state.valid[blocks]  # [n, bs]
-    member = valid[:, None, :] & (tier[:, None, :] == jnp.arange(NUM_TIERS)[None, :, None])  # [n, 3, bs]
-    mass = jnp.sum(jnp.where(member, pa[:, None, :], 0.0), axis=-1).T  # [3, n]
-    cnt = jnp.sum(member, axis=-1, dtype=jnp.int32).T
+    whole = blocks.shape[0] >= state.pa.shape[1]
+    rows = state.pa if whole else state.pa[:, blocks]  # [3, n, bs]
+    mass = jnp.sum(rows, axis=-1)
+    cnt = jnp.sum(rows > 0, axis=-1, dtype=jnp.int32)
     if whole:
         return state.replace(block_mass=mass, block_count=cnt)
     return state.replace(
@@ -177,15 +181,13 @@ def _refresh_blocks(state: ReplayState, blocks: jax.Array) -> ReplayState:
     )
 
 
-def _write_slots(state: ReplayState, idx: jax.Array, priority, tier, valid) -> ReplayState:
-    bs = state.pa.shape[1]
-    b, s = idx // bs, idx % bs
-    state = state.replace(
-        priority=state.priority.at[b, s].set(priority),
-        tier=state.tier.at[b, s].set(tier),
-        valid=state.valid.at[b, s].set(valid),
+def _set_slots(state: ReplayState, b, s, priority, pa, tier) -> ReplayState:
+    """Writes priority and the tier-one-hot pa column of slots (b, s); b == n_blocks entries are dropped."""
+    column = jnp.where(jnp.arange(NUM_TIERS)[:, None] == tier[None, :], pa[None, :], 0.0)  # [3, n]
+    return state.replace(
+        priority=state.priority.at[b, s].set(priority, mode="drop"),
+        pa=state.pa.at[:, b, s].set(column, mode="drop"),
     )
-    return state, b
 
 
 def add(state: ReplayState, transitions: Any, td_errors: jax.Array, params: ReplayParams) -> ReplayState:
@@ -201,19 +203,23 @@ def add(state: ReplayState, transitions: Any, td_errors: jax.Array, params: Repl
     for leaf in jax.tree.leaves(transitions):
         if leaf.shape[0] != n:
             raise ValueError(f"transitions leaves need leading axis n={n} (td_errors), got {leaf.shape}")
-    if n > cap:
-        transitions = jax.tree.map(lambda x: x[n - cap :], transitions)
-        td_errors = td_errors[n - cap :]
-        skipped, n = n - cap, cap
-    else:
-        skipped = 0
+    skipped = max(n - cap, 0)
+    if skipped:
+        transitions = jax.tree.map(lambda x: x[skipped:], transitions)
+        td_errors, n = td_errors[skipped:], cap
     idx = (state.insert_pos + skipped + jnp.arange(n, dtype=jnp.int32)) % cap
     storage = jax.tree.map(lambda buf, x: buf.at[idx].set(x.astype(buf.dtype)), state.storage, transitions)
+    bs = state.priority.shape[1]
     p0 = jnp.broadcast_to(state.max_priority, (n,))
-    state, blocks = _write_slots(state.replace(storage=storage), idx, p0, tier_of(td_errors, params), True)
-    bs = state.pa.shape[1]
-    state = state.replace(pa=state.pa.at[idx // bs, idx % bs].set(p0**params.alpha))
-    state = _refresh_blocks(state, blocks)
+    state = _set_slots(
+        state.replace(storage=storage),
+        idx // bs,
+        idx % bs,
+        p0,
+        _alpha_power(p0, params.alpha),
+        tier_of(td_errors, params),
+    )
+    state = _refresh_blocks(state, idx // bs)
     return state.replace(
         insert_pos=(state.insert_pos + skipped + n) % cap,
         count=jnp.minimum(state.count + skipped + n, cap),
@@ -233,26 +239,31 @@ def update_priorities(
     by the TD error, and the newest one is the best estimate). It also records, for eq. (2), the mean |delta|
     per tier over this mini-batch, grouping each draw by the tier it was sampled from (`tiers`, default: the
     slots' tiers before this update); a tier absent from the mini-batch keeps its previous mean.
+    A slot drawn several times takes the TD error of its last draw; unwritten slots are left alone.
     """
     indices = jnp.asarray(indices, jnp.int32)
     d = jnp.abs(jnp.asarray(td_errors, jnp.float32))
-    bs = state.pa.shape[1]
+    n_blocks, bs = state.priority.shape
     b, s = indices // bs, indices % bs
-    was_valid = state.valid[b, s]
-    old_tier = state.tier[b, s] if tiers is None else jnp.asarray(tiers, jnp.int32)
+    column = state.pa[:, b, s] > 0  # [3, n]
+    was_valid = jnp.any(column, axis=0)
+    cur_tier = jnp.argmax(column, axis=0).astype(jnp.int32)
+    old_tier = cur_tier if tiers is None else jnp.asarray(tiers, jnp.int32)
     # Eq. (2) input: mean |delta| of each tier over this mini-batch (draws from unwritten slots ignored).
     onehot = (old_tier[:, None] == jnp.arange(NUM_TIERS)) & was_valid[:, None]
     n_t = jnp.sum(onehot, axis=0)
     sum_t = jnp.sum(jnp.where(onehot, d[:, None], 0.0), axis=0)
     tier_mean = jnp.where(n_t > 0, sum_t / jnp.maximum(n_t, 1), state.tier_mean_td)
 
+    # Duplicates: only the last draw of a slot writes, so a slot can never end up in two tiers.
+    k = jnp.arange(indices.shape[0])
+    later_same = (indices[None, :] == indices[:, None]) & (k[None, :] > k[:, None])
+    writes = was_valid & ~jnp.any(later_same, axis=1)
     p = d + params.epsilon
-    new_tier = jnp.where(params.retier > 0.5, tier_of(d, params), state.tier[b, s])
+    new_tier = jnp.where(params.retier > 0.5, tier_of(d, params), cur_tier)
+    state = _set_slots(state, jnp.where(writes, b, n_blocks), s, p, _alpha_power(p, params.alpha), new_tier)
     state = state.replace(
-        priority=state.priority.at[b, s].set(jnp.where(was_valid, p, state.priority[b, s])),
-        pa=state.pa.at[b, s].set(jnp.where(was_valid, p**params.alpha, state.pa[b, s])),
-        tier=state.tier.at[b, s].set(new_tier),
-        max_priority=jnp.maximum(state.max_priority, jnp.max(jnp.where(was_valid, p, 0.0))),
+        max_priority=jnp.maximum(state.max_priority, jnp.max(jnp.where(writes, p, 0.0))),
         tier_mean_td=tier_mean,
     )
     return _refresh_blocks(state, b)
@@ -324,8 +335,8 @@ def expected_batch_share(state: ReplayState, params: ReplayParams, batch_size: i
     """
     cap = capacity_of(state)
     mass = tier_masses(state)
-    pa = jnp.where(state.valid, state.pa, 0.0).reshape(-1)[:cap]
-    tier = state.tier.reshape(-1)[:cap]
+    pa = jnp.sum(state.pa, axis=0).reshape(-1)[:cap]  # one non-zero row per valid slot
+    tier = jnp.maximum(slot_tiers(state), 0)
     total = jnp.sum(mass)
     flat = pa / jnp.where(total > 0, total, 1.0)
     q = tier_quotas(tier_ratios(state, params), batch_size) / batch_size
@@ -335,14 +346,21 @@ def expected_batch_share(state: ReplayState, params: ReplayParams, batch_size: i
 
 
 def _pick(cs: jax.Array, u: jax.Array, method: str) -> jax.Array:
-    """Inverse CDF on one non-decreasing cumulative sum `cs` [n]: index i with cs[i-1] <= u*cs[-1] < cs[i].
+    """Inverse CDF per row: for cs f32[n, m] (non-decreasing rows) and u f32[n] in [0, 1), the index i of
+    each row with cs[i-1] <= u * cs[-1] < cs[i].
 
-    Clamped to the first index that reaches the total, so a zero-mass entry (cs[i] == cs[i-1]) is never
-    returned even when u * total rounds up to the total. Returns 0 when the total is 0.
+    Clamped to the first index that reaches the row total, so a zero-mass entry (cs[i] == cs[i-1]) is never
+    returned even when u * total rounds up to the total. Returns 0 for an all-zero row. "compare_all"
+    counts entries <= target in one fused pass; other methods go through `jnp.searchsorted`.
     """
-    total = cs[-1]
-    i = jnp.searchsorted(cs, u * total, side="right", method=method)
-    last = jnp.searchsorted(cs, total, side="left", method=method)
+    total = cs[:, -1]
+    target = u * total
+    if method == "compare_all":
+        i = jnp.sum(cs <= target[:, None], axis=1, dtype=jnp.int32)
+        last = jnp.sum(cs < total[:, None], axis=1, dtype=jnp.int32)
+    else:
+        search = jax.vmap(lambda c, v, side: jnp.searchsorted(c, v, side=side, method=method), (0, 0, None))
+        i, last = search(cs, target, "right"), search(cs, total, "left")
     return jnp.minimum(i, last).astype(jnp.int32)
 
 
@@ -359,38 +377,32 @@ def sample(
     in proportion to its p^alpha mass, which is exactly a draw by p^alpha over the whole buffer. Inside the
     tier a slot is drawn with probability p_i^alpha / sum_{k in D_j} p_k^alpha (two-level search, two
     independent uniforms). Only valid slots of non-empty tiers are ever drawn. On an empty buffer the
-    indices are 0 and the weights 0 (check `can_sample` first). `search_method` is passed to
-    `jnp.searchsorted` ("compare_all" is fast on CPU and GPU for the ~sqrt(C)-long rows used here).
+    indices are 0 and the weights 0 (check `can_sample` first). `search_method` (static): "compare_all"
+    (default, one fused compare-and-count pass, good on CPU and GPU for ~sqrt(C)-long rows) or a
+    `jnp.searchsorted` method ("scan", "scan_unrolled", "sort").
     """
     cap = capacity_of(state)
     if not isinstance(batch_size, int) or not (1 <= batch_size <= cap):
         raise ValueError(f"batch_size must be an int in [1, capacity={cap}], got {batch_size!r}")
     if search_method not in _SEARCH_METHODS:
         raise ValueError(f"search_method must be one of {_SEARCH_METHODS}, got {search_method!r}")
-    nb, bs = state.pa.shape
-    key_tier, key_block, key_slot = jax.random.split(key, 3)
+    bs = state.priority.shape[1]
+    u = jax.random.uniform(key, (3, batch_size))  # tier (flat mode), block, slot
     mass, sizes = tier_masses(state), tier_sizes(state)
     total = jnp.sum(mass)
-    rho = tier_ratios(state, params)
-    q = tier_quotas(rho, batch_size)
+    q = tier_quotas(tier_ratios(state, params), batch_size)
     flat = params.ratio_mode == _FLAT
 
     # Tier of each draw: deterministic quotas (H first), or proportional to mass in flat mode.
     draw = jnp.arange(batch_size)
     strat_tier = (draw >= q[0]).astype(jnp.int32) + (draw >= q[0] + q[1]).astype(jnp.int32)
-    u_tier = jax.random.uniform(key_tier, (batch_size,))
-    flat_tier = jax.vmap(lambda u: _pick(jnp.cumsum(mass), u, search_method))(u_tier)
+    flat_tier = _pick(jnp.broadcast_to(jnp.cumsum(mass), (batch_size, NUM_TIERS)), u[0], search_method)
     tiers = jnp.where(flat, flat_tier, strat_tier)
 
     # Level 1: block by the tier's cumulative block masses. Level 2: slot inside the block.
-    cs_blocks = jnp.cumsum(state.block_mass, axis=1)  # [3, nb]
-    u_block = jax.random.uniform(key_block, (batch_size,))
-    blocks = jax.vmap(lambda t, u: _pick(cs_blocks[t], u, search_method))(tiers, u_block)
-    rows = jnp.where(
-        state.valid[blocks] & (state.tier[blocks] == tiers[:, None]), state.pa[blocks], 0.0
-    )  # [B, bs]
-    u_slot = jax.random.uniform(key_slot, (batch_size,))
-    slots = jax.vmap(lambda r, u: _pick(jnp.cumsum(r), u, search_method))(rows, u_slot)
+    blocks = _pick(jnp.cumsum(state.block_mass, axis=1)[tiers], u[1], search_method)
+    rows = state.pa[tiers, blocks]  # [B, bs], already zero outside the tier
+    slots = _pick(jnp.cumsum(rows, axis=1), u[2], search_method)
     indices = blocks * bs + slots
     pa_i = jnp.take_along_axis(rows, slots[:, None], axis=1)[:, 0]
     ok = pa_i > 0

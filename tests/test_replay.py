@@ -113,12 +113,12 @@ def test_tier_of_boundaries():
 def test_add_assigns_tier_and_max_priority():
     rp = replay.PRESETS["ss_per"]
     state = filled([0.9, 0.3, 0.05], 16, rp)
-    np.testing.assert_array_equal(state.tier.reshape(-1)[:3], [0, 1, 2])
+    np.testing.assert_array_equal(replay.slot_tiers(state)[:4], [0, 1, 2, -1])
     np.testing.assert_allclose(state.priority.reshape(-1)[:3], 1.0)  # max priority before any update
     state = update(state, jnp.asarray([0]), jnp.asarray([2.0]), rp)
     state = add(state, batch_of([9]), jnp.asarray([0.0]), rp)
     assert float(state.priority.reshape(-1)[3]) == pytest.approx(2.01)  # step 4: max p so far
-    assert float(state.pa.reshape(-1)[3]) == pytest.approx(2.01**0.6, rel=1e-6)
+    assert float(state.pa[2].reshape(-1)[3]) == pytest.approx(2.01**0.6, rel=1e-6)  # td 0 -> tier L
 
 
 def test_eq2_ratios_and_quotas_by_hand():
@@ -249,7 +249,7 @@ def test_ring_wraps_in_fifo_order():
     state = add(state, batch_of(np.arange(7, 19)), jnp.zeros(12), rp)  # n > capacity: last 5 kept
     np.testing.assert_array_equal(state.storage["reward"], [15, 16, 17, 18, 14])
     assert int(state.insert_pos) == 4 and int(state.count) == 5
-    np.testing.assert_array_equal(state.valid.reshape(-1), [True] * 5 + [False])  # padding slot
+    np.testing.assert_array_equal(state.priority.reshape(-1) > 0, [True] * 5 + [False])  # padding slot
     np.testing.assert_array_equal(replay.tier_sizes(state), [0, 0, 5])
 
 
@@ -273,8 +273,9 @@ def test_no_drift_block_masses_equal_leaves():
         return replay.update_priorities(state, smp.indices, td, rp, smp.tiers), None
 
     state, _ = jax.lax.scan(body, state, jax.random.split(key, 100))
-    member = np.asarray(state.valid)[None] & (np.asarray(state.tier)[None] == np.arange(3)[:, None, None])
-    exact = np.where(member, np.asarray(state.pa, np.float64)[None], 0.0).sum(-1)
+    pa = np.asarray(state.pa, np.float64)
+    assert np.all((pa > 0).sum(0) == (np.asarray(state.priority) > 0))  # each valid slot in one tier
+    member, exact = pa > 0, pa.sum(-1)
     np.testing.assert_allclose(state.block_mass, exact, rtol=2e-6)
     np.testing.assert_array_equal(state.block_count, member.sum(-1))
 
@@ -338,7 +339,7 @@ def test_stratified_batch_has_exact_quotas():
     q = np.asarray(quotas(ratios(state, rp), 16))
     smp = sample(jax.random.key(5), state, 16, rp)
     np.testing.assert_array_equal(np.bincount(np.asarray(smp.tiers), minlength=3), q)
-    np.testing.assert_array_equal(np.asarray(state.tier).reshape(-1)[np.asarray(smp.indices)], smp.tiers)
+    np.testing.assert_array_equal(np.asarray(replay.slot_tiers(state))[np.asarray(smp.indices)], smp.tiers)
 
 
 @given(
@@ -359,7 +360,8 @@ def test_never_samples_invalid_slot(tds, updates, n_updates, preset, seed):
         state = update(state, idx, jnp.asarray(updates, jnp.float32) * (k + 1), rp)
     smp = sample(jax.random.key(seed), state, 8, rp)
     idx = np.asarray(smp.indices)
-    assert np.all(np.asarray(state.valid).reshape(-1)[idx])
+    assert np.all(np.asarray(replay.slot_tiers(state))[idx] >= 0)
+    assert np.all(np.asarray(replay.slot_tiers(state))[idx] == np.asarray(smp.tiers))
     assert np.all(np.asarray(replay.tier_sizes(state))[np.asarray(smp.tiers)] > 0)
     assert np.all(np.asarray(smp.weights) > 0) and np.all(np.asarray(smp.weights) <= 1.0)
     np.testing.assert_array_equal(smp.transitions["action"], np.asarray(state.storage["action"])[idx])

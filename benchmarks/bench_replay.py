@@ -1,0 +1,265 @@
+"""Cost of one replay step (sample + update_priorities) inside a jitted lax.scan.
+
+Compares, at each capacity and batch size, the four presets of `sspdqn_jax.replay` (and, at small
+capacities, all four vmapped in one program), a plain uniform ring buffer (randint + gather, no priorities)
+and flashbax's prioritised flat buffer (sample, IS weights from its probabilities, set_priorities).
+
+    python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --out DIR
+
+Writes DIR/bench_replay.md and DIR/bench_replay.json. Works on CPU and GPU (flashbax's `device` argument
+follows jax.default_backend()).
+"""
+
+import argparse
+import json
+import pathlib
+import platform
+import subprocess
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sspdqn_jax import replay
+
+
+def transition_example(image_shape: tuple[int, ...], vector_dim: int) -> dict:
+    """One Grid World transition (default obs: image f32[7, 7, 2], vector f32[6])."""
+    obs = {"image": jnp.zeros(image_shape, jnp.float32), "vector": jnp.zeros((vector_dim,), jnp.float32)}
+    return {
+        "obs": obs,
+        "action": jnp.int32(0),
+        "reward": jnp.float32(0.0),
+        "next_obs": obs,
+        "terminated": jnp.bool_(False),
+    }
+
+
+def random_batch(key: jax.Array, example, n: int):
+    leaves, tree = jax.tree.flatten(example)
+    keys = jax.random.split(key, len(leaves))
+    out = [jax.random.uniform(k, (n,) + x.shape).astype(x.dtype) for k, x in zip(keys, leaves, strict=True)]
+    return jax.tree.unflatten(tree, out)
+
+
+def checksum(tree) -> jax.Array:
+    """Consumes every gathered leaf so XLA cannot skip the gather."""
+    return sum(jnp.sum(x.astype(jnp.float32)) for x in jax.tree.leaves(tree))
+
+
+def fake_td(key: jax.Array, transitions, batch: int) -> jax.Array:
+    # Heavy-tailed TD errors spread over all three tiers, depending on the sample (no dead code).
+    return jax.random.exponential(key, (batch,)) * 0.5 + 1e-3 * transitions["reward"]
+
+
+def timed(fn, carry, key, repeats: int) -> tuple[float, object]:
+    """Median seconds of fn(carry, key) over `repeats` runs after one compile/warm-up run."""
+    carry, out = fn(carry, key)
+    jax.block_until_ready(out)
+    times = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        carry, out = fn(carry, jax.random.fold_in(key, r))
+        jax.block_until_ready((carry, out))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), carry
+
+
+# ---------------------------------------------------------------- ours
+
+
+def ours_runner(batch: int, iters: int, method: str):
+    def step(carry, key):
+        state, rp, acc = carry
+        k1, k2 = jax.random.split(key)
+        smp = replay.sample(k1, state, batch, rp, search_method=method)
+        td = fake_td(k2, smp.transitions, batch)
+        state = replay.update_priorities(state, smp.indices, td, rp, smp.tiers)
+        return (state, rp, acc + checksum(smp.transitions) + jnp.sum(smp.weights)), None
+
+    def run(carry, key):
+        carry, _ = jax.lax.scan(step, carry, jax.random.split(key, iters))
+        return carry, carry[2]
+
+    return run
+
+
+def ours_filled(key, example, capacity: int, rp):
+    k1, k2, k3 = jax.random.split(key, 3)
+    state = replay.init(example, capacity)
+    fill = jax.jit(replay.add, donate_argnums=0)
+    state = fill(state, random_batch(k1, example, capacity), jax.random.exponential(k2, (capacity,)), rp)
+    update = jax.jit(replay.update_priorities, donate_argnums=0)
+    return update(state, jnp.arange(capacity), jax.random.exponential(k3, (capacity,)), rp)
+
+
+# ---------------------------------------------------------------- uniform ring buffer
+
+
+def uniform_runner(batch: int, iters: int):
+    def step(carry, key):
+        storage, count, acc = carry
+        k1, k2 = jax.random.split(key)
+        idx = jax.random.randint(k1, (batch,), 0, count)
+        tr = jax.tree.map(lambda x: x[idx], storage)
+        td = fake_td(k2, tr, batch)
+        return (storage, count, acc + checksum(tr) + jnp.sum(td)), None
+
+    def run(carry, key):
+        carry, _ = jax.lax.scan(step, carry, jax.random.split(key, iters))
+        return carry, carry[2]
+
+    return run
+
+
+# ---------------------------------------------------------------- flashbax
+
+
+def flashbax_setup(key, example, capacity: int, batch: int):
+    import flashbax as fbx
+
+    device = "gpu" if jax.default_backend() == "gpu" else ("tpu" if jax.default_backend() == "tpu" else "cpu")
+    buf = fbx.make_prioritised_flat_buffer(
+        max_length=capacity,
+        min_length=batch,
+        sample_batch_size=batch,
+        add_sequences=True,
+        priority_exponent=0.6,
+        device=device,
+    )
+    timestep = {k: v for k, v in example.items() if k != "next_obs"}  # flashbax pairs consecutive steps
+    state = buf.init(timestep)
+    k1, k2 = jax.random.split(key)
+    state = jax.jit(buf.add, donate_argnums=0)(state, random_batch(k1, timestep, capacity))
+    # Spread the priorities like ours: one set_priorities over every slot.
+    idx = jnp.arange(capacity - 1)
+    pr = jax.random.exponential(k2, (capacity - 1,)) + 0.01
+    state = jax.jit(buf.set_priorities, donate_argnums=0)(state, idx, pr)
+    return buf, state, device
+
+
+def flashbax_runner(buf, n_items: int, batch: int, iters: int, beta: float = 0.4):
+    def step(carry, key):
+        state, acc = carry
+        k1, k2 = jax.random.split(key)
+        smp = buf.sample(state, k1)
+        tr = {"first": smp.experience.first, "second": smp.experience.second}
+        # IS weights by the user, from the probabilities flashbax returns (its users must do this).
+        w = (n_items * smp.probabilities) ** (-beta)
+        w = w / jnp.max(w)
+        td = fake_td(k2, {"reward": tr["first"]["reward"]}, batch)
+        state = buf.set_priorities(state, smp.indices, jnp.abs(td) + 0.01)
+        return (state, acc + checksum(tr) + jnp.sum(w)), None
+
+    def run(carry, key):
+        carry, _ = jax.lax.scan(step, carry, jax.random.split(key, iters))
+        return carry, carry[1]
+
+    return run
+
+
+# ---------------------------------------------------------------- main
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True).strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--capacities", default="10000,1000000", help="comma-separated buffer capacities")
+    ap.add_argument("--batch", type=int, default=64, help="mini-batch size B")
+    ap.add_argument("--iters", type=int, default=200, help="scan iterations per timed run")
+    ap.add_argument("--repeats", type=int, default=5, help="timed runs per row (median reported)")
+    ap.add_argument("--image", default="7,7,2", help="obs image shape (Grid World: view 7 -> 7,7,2)")
+    ap.add_argument("--vector", type=int, default=6, help="obs vector size")
+    ap.add_argument("--methods", default="compare_all,scan", help="jnp.searchsorted methods; first is main")
+    ap.add_argument("--vmap-max-capacity", type=int, default=100_000, help="vmapped-presets row up to this")
+    ap.add_argument("--no-flashbax", action="store_true", help="skip the flashbax rows")
+    ap.add_argument("--out", default="bench_out", help="output directory")
+    args = ap.parse_args()
+
+    example = transition_example(tuple(int(s) for s in args.image.split(",")), args.vector)
+    methods = args.methods.split(",")
+    out_dir = pathlib.Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    key = jax.random.key(0)
+    rows = []
+    B, T = args.batch, args.iters
+
+    def record(capacity, name, seconds, note=""):
+        us = seconds / T * 1e6
+        rows.append({"capacity": capacity, "buffer": name, "us_per_iter": us, "note": note})
+        print(f"C={capacity:>9} {name:<34} {us:10.1f} us/iter {note}", flush=True)
+
+    for capacity in (int(c) for c in args.capacities.split(",")):
+        run = jax.jit(uniform_runner(B, T), donate_argnums=0)
+        storage = random_batch(key, example, capacity)
+        sec, _ = timed(run, (storage, jnp.int32(capacity), jnp.float32(0)), key, args.repeats)
+        record(capacity, "uniform ring buffer", sec, "randint + gather")
+        del storage
+
+        state = None
+        for name, rp in replay.PRESETS.items():
+            state = ours_filled(key, example, capacity, rp) if state is None else state
+            for m_i, method in enumerate(methods):
+                if m_i > 0 and name != "ss_per":
+                    continue
+                run = jax.jit(ours_runner(B, T, method), donate_argnums=0)
+                sec, carry = timed(run, (state, jax.tree.map(jnp.copy, rp), jnp.float32(0)), key, args.repeats)
+                state = carry[0]
+                record(capacity, f"ours {name}", sec, f"searchsorted {method}")
+        del state, carry
+
+        if capacity <= args.vmap_max_capacity:
+            names = list(replay.PRESETS)
+            stacked = replay.stack_params([replay.PRESETS[n] for n in names])
+            states = jax.vmap(lambda rp: ours_filled(key, example, capacity, rp))(stacked)
+            vrun = jax.jit(
+                jax.vmap(ours_runner(B, T, methods[0]), in_axes=((0, 0, 0), None)), donate_argnums=0
+            )
+            sec, _ = timed(vrun, (states, stacked, jnp.zeros(len(names))), key, args.repeats)
+            record(capacity, "ours, 4 presets vmapped (total)", sec, f"searchsorted {methods[0]}")
+            del states
+
+        if not args.no_flashbax:
+            buf, fstate, device = flashbax_setup(key, example, capacity, B)
+            run = jax.jit(flashbax_runner(buf, capacity - 1, B, T), donate_argnums=0)
+            sec, _ = timed(run, (fstate, jnp.float32(0)), key, args.repeats)
+            record(capacity, "flashbax prioritised (alpha 0.6)", sec, f"device={device!r}, IS from probs")
+            del fstate
+
+    device = f"{jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}"
+    meta = {
+        "command": "python benchmarks/bench_replay.py "
+        + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v not in (False, None)),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "device": device,
+        "host": platform.node(),
+        "commit": git_commit(),
+        "batch": B,
+        "iters": T,
+        "transition": jax.tree.map(lambda x: list(x.shape), example),
+    }
+    (out_dir / "bench_replay.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    lines = [f"- {k}: `{v}`" for k, v in meta.items()] + [
+        "",
+        "| capacity | buffer | us / iter | ratio to uniform | note |",
+    ]
+    lines.append("|---:|---|---:|---:|---|")
+    base = {r["capacity"]: r["us_per_iter"] for r in rows if r["buffer"] == "uniform ring buffer"}
+    for r in rows:
+        ratio = r["us_per_iter"] / base[r["capacity"]]
+        lines.append(
+            f"| {r['capacity']:,} | {r['buffer']} | {r['us_per_iter']:.1f} | {ratio:.2f} | {r['note']} |"
+        )
+    (out_dir / "bench_replay.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
