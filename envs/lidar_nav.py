@@ -112,6 +112,15 @@ class LidarNav:
 
         mj = mujoco.MjModel.from_xml_path(ASSET)
         mj.opt.timestep = control_period / n_substeps
+        # Two views of one XML. `contact_model` only detects contacts (mjx.collision); `model` steps the
+        # physics with contacts disabled, so no constraint solver runs: the robot stops at its first contact
+        # pose (see _physics), so contact forces would never act anyway, and the solver's while-loops are most
+        # of an mjx.step's cost (docs/lidar_nav.md, "Collision").
+        self.contact_model = mjx.put_model(mj, impl="jax")
+        self._contact_data0 = mjx.make_data(self.contact_model)
+        mj = mujoco.MjModel.from_xml_path(ASSET)
+        mj.opt.timestep = control_period / n_substeps
+        mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         self.mj_model = mj
         self.model = mjx.put_model(mj, impl="jax")
         self._data0 = mjx.make_data(self.model)
@@ -299,20 +308,24 @@ class LidarNav:
     # ------------------------------------------------------------------ reset
     def reset(self, key: jax.Array, params: LidarNavParams) -> tuple[dict, LidarNavState]:
         """New layout, start and goal (no new model, no recompilation: only mocap poses and qpos change)."""
-        k_obs, k_yaw, k_mc, k_ma, k_mang, k_mph, k_start, k_goal, k_theta, k_scan = jax.random.split(key, 10)
-        n_s, n_m, h = self.n_static, self.n_movers, ARENA_HALF
-        xy = jax.random.uniform(k_obs, (n_s, 2), minval=-(h - 0.35), maxval=h - 0.35)
+        k_layout, k_scan = jax.random.split(key)
+        n_s, n_m, h, nc = self.n_static, self.n_movers, ARENA_HALF, N_CANDIDATES
+        # one draw for the whole layout: under vmap the reset runs every step, and each RNG call is a kernel
+        sizes = (2 * n_s, n_s, n_m, n_m, 2 * n_m, n_m, 2 * nc, 2 * nc, 1)
+        u = jnp.split(jax.random.uniform(k_layout, (sum(sizes),)), np.cumsum(sizes)[:-1])
+        u_xy, u_yaw, u_amp, u_ang, u_center, u_phase, u_start, u_goal, u_theta = u
+        xy = (2 * u_xy.reshape(n_s, 2) - 1) * (h - 0.35)
         active = jnp.arange(n_s) < params.n_obstacles
         xy = jnp.where(active[:, None], xy, PARK_XY + jnp.arange(n_s, dtype=jnp.float32)[:, None])
-        yaw = jax.random.uniform(k_yaw, (n_s,), maxval=jnp.pi / 2)
+        yaw = u_yaw * (jnp.pi / 2)
         quat_s = jnp.stack([jnp.cos(yaw / 2), 0 * yaw, 0 * yaw, jnp.sin(yaw / 2)], axis=1)
 
         # movers: segment of half-length amp at a random angle, wholly inside the walls
-        amp = jax.random.uniform(k_ma, (n_m,), minval=0.4, maxval=1.0)
-        ang = jax.random.uniform(k_mang, (n_m,), maxval=jnp.pi)
+        amp = 0.4 + 0.6 * u_amp
+        ang = jnp.pi * u_ang
         half = amp[:, None] * jnp.stack([jnp.cos(ang), jnp.sin(ang)], axis=1)
         room = h - self.obstacle_half[n_s:, :1] - 0.05 - jnp.abs(half)
-        center = jax.random.uniform(k_mc, (n_m, 2), minval=-1.0, maxval=1.0) * room
+        center = (2 * u_center.reshape(n_m, 2) - 1) * room
         on = params.dynamic > 0.5
         center = jnp.where(on, center, PARK_XY + 10.0 + jnp.arange(n_m, dtype=jnp.float32)[:, None])
         half = jnp.where(on, half, 0.0)
@@ -326,7 +339,7 @@ class LidarNav:
             mocap_quat=mocap_quat,
             mover_center=center,
             mover_half=half,
-            mover_phase=jax.random.uniform(k_mph, (n_m,)),
+            mover_phase=u_phase,
             goal=jnp.zeros(2),
             start=jnp.zeros(2),
             time=jnp.asarray(0, jnp.int32),
@@ -338,15 +351,15 @@ class LidarNav:
         # start and goal: first of N_CANDIDATES points with clearance (falls back to candidate 0, see docs)
         lim = h - self.robot_radius - params.clearance
         need = self.robot_radius + params.clearance
-        cand_s = jax.random.uniform(k_start, (N_CANDIDATES, 2), minval=-1.0, maxval=1.0) * lim
-        cand_g = jax.random.uniform(k_goal, (N_CANDIDATES, 2), minval=-1.0, maxval=1.0) * lim
+        cand_s = (2 * u_start.reshape(nc, 2) - 1) * lim
+        cand_g = (2 * u_goal.reshape(nc, 2) - 1) * lim
         free = jax.vmap(lambda p: self.clearance_to_obstacles(p, state) >= need)
         start = cand_s[jnp.argmax(free(cand_s))]
         far = jnp.linalg.norm(cand_g - start, axis=1) >= params.min_goal_distance
         goal = cand_g[jnp.argmax(free(cand_g) & far)]
-        theta = jax.random.uniform(k_theta, (), minval=-jnp.pi, maxval=jnp.pi)
+        theta = (2 * u_theta - 1) * jnp.pi
         state = state.replace(
-            qpos=jnp.concatenate([start, theta[None]]),
+            qpos=jnp.concatenate([start, theta]),
             goal=goal,
             start=start,
             optimal_length=jnp.linalg.norm(goal - start),
@@ -357,11 +370,10 @@ class LidarNav:
     def _physics(self, state: LidarNavState, action: jax.Array, params: LidarNavParams):
         """n_substeps of mjx.step under a unicycle command; returns (kinematics-fresh Data, collided).
 
-        mjx.step computes contacts at the pose it starts from, then integrates. The first substep whose start
-        pose touches an obstacle ends the motion: the robot stays at that pose (velocity zeroed), so the
-        episode's last pose is the first substep boundary in contact, at most v * timestep past first touch.
-        Without this the soft contact (time constant 2 * timestep) lets a pushing robot sink into, and at last
-        through, a wall (see docs/lidar_nav.md, "Collision")."""
+        After each substep the new pose is checked for contact (mjx.collision on `contact_model`, movers at
+        the same instant). The first pose found in contact ends the motion: the robot stays there (velocity
+        zeroed) for the rest of the control period, so an episode's last pose is the first substep boundary in
+        contact, at most v * timestep past first touch, and a robot can never sink into or through a wall."""
         half_n = (self.num_actions - 1) / 2
         omega = params.max_angular_speed * (half_n - action) / half_n
         dt = self.mj_model.opt.timestep
@@ -372,29 +384,31 @@ class LidarNav:
             # body-frame (v, 0, omega) rotated into the world frame at the current heading, every substep
             th = d.qpos[2]
             ctrl = jnp.stack([params.linear_speed * jnp.cos(th), params.linear_speed * jnp.sin(th), omega])
-            d = d.replace(ctrl=ctrl, mocap_pos=self._with_movers(state, params, t0 + k * dt))
-            nxt = mjx.step(self.model, d)
-            hit = hit | self._in_contact(nxt)  # contact at d's pose
-            nxt = nxt.replace(qpos=jnp.where(hit, d.qpos, nxt.qpos), qvel=jnp.where(hit, 0.0, nxt.qvel))
-            return nxt, hit
+            nxt = mjx.step(self.model, d.replace(ctrl=ctrl))
+            nxt = nxt.replace(
+                qpos=jnp.where(hit, d.qpos, nxt.qpos),
+                qvel=jnp.where(hit, 0.0, nxt.qvel),
+                mocap_pos=self._with_movers(state, params, t0 + (k + 1) * dt),
+            )
+            nxt = mjx.kinematics(self.model, nxt)  # mj_step leaves kinematics at the pre-integration pose
+            return nxt, hit | self._in_contact(nxt)
 
         d = self._data(state)
-        d, hit = jax.lax.fori_loop(0, self.n_substeps, substep, (d, jnp.asarray(False)))
-        # mj_step leaves positions integrated but kinematics/contacts at the old pose: refresh both
-        d = d.replace(mocap_pos=self._with_movers(state, params, t0 + self.control_period))
-        d = mjx.collision(self.model, mjx.kinematics(self.model, d))
-        return d, hit | self._in_contact(d)
+        return jax.lax.fori_loop(0, self.n_substeps, substep, (d, jnp.asarray(False)))
 
     def _in_contact(self, d: mjx.Data) -> jax.Array:
-        c = d._impl.contact  # public access path in mujoco-mjx 3.x (Data.contact is deprecated)
+        """Whether the robot overlaps a wall or obstacle at d's (kinematics-fresh) pose, from MJX contacts."""
+        dc = self._contact_data0.replace(geom_xpos=d.geom_xpos, geom_xmat=d.geom_xmat)
+        c = mjx.collision(
+            self.contact_model, dc
+        )._impl.contact  # mjx 3.x access path (Data.contact deprecated)
         robot = (c.geom1 == self._robot_geom) | (c.geom2 == self._robot_geom)
         return jnp.any(robot & (c.dist < 0.0))
 
-    def step(
+    def step_env(
         self, key: jax.Array, state: LidarNavState, action: jax.Array, params: LidarNavParams
     ) -> tuple[dict, LidarNavState, jax.Array, jax.Array, jax.Array, dict[str, Any]]:
-        """One control period; auto-resets, putting the finished episode's last observation in info."""
-        k_scan, k_reset = jax.random.split(key)
+        """One control period without the auto-reset (a finished episode simply runs on)."""
         d, hit = self._physics(state, jnp.asarray(action), params)
         xy_prev, xy = state.qpos[:2], d.qpos[:2]
         dist_prev = jnp.linalg.norm(state.goal - xy_prev)
@@ -405,6 +419,7 @@ class LidarNav:
         time = state.time + 1
         truncated = (time >= params.max_steps) & ~terminated
 
+        # eq. (1): heading change between consecutive steps, wrapped to [-pi, pi)
         turn = jnp.abs(_wrap(d.qpos[2] - state.qpos[2])) > params.theta_max
         shaping = params.lambda1 * (dist_prev - dist) - params.lambda2 * turn - params.c_step
         reward = jnp.where(success, params.r_goal, jnp.where(collision, params.r_collision, 0.0))
@@ -417,16 +432,32 @@ class LidarNav:
             time=time,
             path_length=state.path_length + jnp.linalg.norm(xy - xy_prev),
         )
-        obs = self._obs(self._scan(k_scan, d, params), nxt.qpos, nxt.goal, params)
+        obs = self._obs(self._scan(key, d, params), nxt.qpos, nxt.goal, params)
         info = {
             "success": success,
             "collision": collision,
             "optimal_steps": state.optimal_length,
             "path_length": nxt.path_length,
             "time": time,
-            "final_obs": obs,
         }
+        return obs, nxt, reward.astype(jnp.float32), terminated, truncated, info
+
+    def step(
+        self, key: jax.Array, state: LidarNavState, action: jax.Array, params: LidarNavParams
+    ) -> tuple[dict, LidarNavState, jax.Array, jax.Array, jax.Array, dict[str, Any]]:
+        """`step_env`, then auto-reset when the episode ended. `info["final_obs"]` is the last observation of
+        the ended episode (equal to `obs` when nothing ended); `info` describes that episode. Under vmap the
+        reset branch runs every step (a select, not a branch): it costs one layout draw and one lidar scan."""
+        k_step, k_reset = jax.random.split(key)
+        obs, nxt, reward, terminated, truncated, info = self.step_env(k_step, state, action, params)
         obs_re, state_re = self.reset(k_reset, params)
         done = terminated | truncated
         pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
-        return pick(obs_re, obs), pick(state_re, nxt), reward.astype(jnp.float32), terminated, truncated, info
+        return (
+            pick(obs_re, obs),
+            pick(state_re, nxt),
+            reward,
+            terminated,
+            truncated,
+            {**info, "final_obs": obs},
+        )
