@@ -200,6 +200,38 @@ def test_driving_into_a_wall_collides_and_never_passes(kit):
     assert int(s.time) == 0  # auto-reset
 
 
+def test_contact_detection_matches_analytic_geometry(kit):
+    """Capsule, rotated box, wall at an angle, and a sharp-turning approach: each ends in a collision whose
+    last pose overlaps the obstacle by at most one substep of travel (analytic 2-D clearance)."""
+    env = kit["env"]
+    params = env.make_params(lidar_noise=0.0, linear_speed=0.26)
+    base = base_state(kit, params)
+    scenes = [
+        scene(env, base, (0.0, 0.0, 0.0), (-1.5, -1.5), {3: (0.8, 0.05, 0.0)}),  # capsule r 0.12
+        scene(env, base, (0.0, 0.0, 0.0), (-1.5, -1.5), {0: (0.9, -0.1, np.pi / 5)}),  # rotated box
+        scene(env, base, (1.0, 1.2, np.pi / 4), (-1.5, -1.5)),  # walls at 45 degrees
+        scene(env, base, (0.0, 0.0, 0.0), (-1.5, -1.5), {1: (0.3, 0.6, 0.0)}),  # box, reached while turning
+    ]
+    states = stack(*scenes)
+    actions = jnp.array([STRAIGHT, STRAIGHT, STRAIGHT, 0], jnp.int32)
+    p = stack(*[params] * B)
+    ended = np.zeros(B, bool)
+    last = np.zeros((B, 2))
+    for t in range(12):
+        keys = jax.random.split(jax.random.key(10 + t), B)
+        obs, states, reward, terminated, truncated, info = kit["vstep"](keys, states, actions, p)
+        fresh = np.asarray(terminated) & ~ended
+        last[fresh] = np.asarray(info["final_obs"]["vector"][fresh, 5:7]) * ARENA_HALF
+        assert np.all(np.asarray(info["collision"])[fresh])
+        ended |= np.asarray(terminated)
+    assert ended.all()
+    dt = env.control_period / env.n_substeps
+    for i, sc in enumerate(scenes):
+        xy = jnp.asarray(last[i], jnp.float32)
+        gap = min(float(env.clearance_to_obstacles(xy, sc)), ARENA_HALF - float(np.abs(last[i]).max()))
+        assert -0.26 * dt - 1e-3 <= gap - env.robot_radius <= 1e-3, (i, gap)
+
+
 def test_goal_and_shaped_and_sparse_rewards_in_one_vmapped_program(kit):
     env = kit["env"]
     shaped = env.make_params(lidar_noise=0.0, n_obstacles=0)
