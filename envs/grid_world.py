@@ -367,23 +367,25 @@ class GridWorld:
         return jax.tree.map(lambda x, y: jnp.where(ok, x, y), entry, fallback)
 
     def _generate_bank(self, key, density, fixed, min_dist) -> Bank:
-        """Two passes of ONE vmapped program (a 2-step scan, so it is compiled once): pass 0 draws fresh maps
-        and its entry 0 becomes the shared map (and fixed-map fallback) of pass 1, which is the bank."""
+        """Up to two passes of ONE vmapped program (a while loop, so it is compiled once). With a fixed map,
+        pass 0 draws fresh maps and its entry 0 becomes the shared map (and fallback) of pass 1; without one,
+        only pass 1 runs. The last pass is the bank."""
         s, n = self.size, self.bank_size
         keys = jax.random.split(key, (2, n))
         zeros2 = jnp.zeros(2, jnp.int32)
-        # Never used: pass 0 is not fixed and its fallback attempt (empty map) always succeeds.
+        # Unused when not fixed: the fallback attempt (an empty map) of a non-fixed entry always succeeds.
         dummy = Bank(jnp.zeros(s, jnp.uint32), zeros2, zeros2, jnp.int32(0), jnp.int32(0), jnp.array(True), s)
         empty_bank = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), dummy)
+        fixed = jnp.asarray(fixed)
 
-        def one_pass(carry, xs):
-            shared, _ = carry
-            keys, fixed_pass = xs
-            bank = jax.vmap(lambda k: self._make_entry(k, density, fixed_pass, min_dist, shared))(keys)
-            return (jax.tree.map(lambda x: x[0], bank), bank), None
+        def one_pass(carry):
+            i, shared, _ = carry
+            fixed_pass = fixed & (i == 1)
+            bank = jax.vmap(lambda k: self._make_entry(k, density, fixed_pass, min_dist, shared))(keys[i])
+            return i + 1, jax.tree.map(lambda x: x[0], bank), bank
 
-        passes = (keys, jnp.stack([jnp.array(False), jnp.asarray(fixed)]))
-        (_, bank), _ = jax.lax.scan(one_pass, (dummy, empty_bank), passes)
+        init = (jnp.where(fixed, 0, 1), dummy, empty_bank)
+        _, _, bank = jax.lax.while_loop(lambda c: c[0] < 2, one_pass, init)
         return bank
 
     # ----- dynamics --------------------------------------------------------------------------------------
@@ -452,11 +454,18 @@ class GridWorld:
         observation of the ended episode (equal to `obs` when nothing ended); `info` describes that
         episode."""
         obs_st, state_st, reward, terminated, truncated, info = self.step_env(key, state, action, params)
-        obs_re, state_re = self.reset(key, params)
+        _, state_re = self.reset(key, params)  # its obs is dead code: XLA drops it
         done = terminated | truncated
         state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_re, state_st)
-        obs = jax.tree.map(lambda r, s: jnp.where(done, r, s), obs_re, obs_st)
-        return obs, state, reward, terminated, truncated, {**info, "final_obs": obs_st}
+        # Selecting the state first and observing it once is cheaper than selecting two observations.
+        return (
+            self.get_obs(state, params),
+            state,
+            reward,
+            terminated,
+            truncated,
+            {**info, "final_obs": obs_st},
+        )
 
     # ----- observation -----------------------------------------------------------------------------------
     def get_obs(self, state: EnvState, params: EnvParams) -> dict:
