@@ -1,12 +1,13 @@
 """Three-tier stratified prioritized replay (SS-PER, paper sections 2.2-2.4, Table 1 steps 3-9).
 
 One ring buffer of fixed capacity holds any transition pytree. Each slot carries a priority p_i, its cached
-p_i^alpha, a tier label (H, M, L = 0, 1, 2) and a validity bit. Slots are grouped in blocks of about
-sqrt(capacity); per block and per tier we keep the exact sum of p^alpha and the slot count, recomputed from
-the block's leaves whenever one of its slots changes, so nothing accumulates rounding error (no drift, unlike
-an incremental float32 sum tree). Sampling is a two-level inverse-CDF search: a block by the cumulative
-block sums of the draw's tier, then a slot inside the block. Everything is a pytree; every hyper-parameter
-is a traced leaf of `ReplayParams`, so all variants share one compiled, vmappable program.
+p_i^alpha, a tier label (H, M, L = 0, 1, 2) and a validity bit. Slots form an implicit tree of fan-out
+k ~ C^(1/4): blocks of k^2 slots, groups of k blocks. Per block and per tier we store the exact sum of
+p^alpha and the slot count, recomputed from the block's leaves whenever one of its slots changes, so nothing
+accumulates rounding error (no drift, unlike an incremental float32 sum tree). Sampling descends four
+levels (group, block, sub-block of k slots, slot), each an inverse-CDF choice among at most k children whose
+masses are summed afresh from stored leaves or block sums. Everything is a pytree; every hyper-parameter is
+a traced leaf of `ReplayParams`, so all variants share one compiled, vmappable program.
 
 Design choices (quota rule, eq. (2) fallback, re-tiering, IS options) are argued in docs/replay.md.
 """
@@ -66,15 +67,15 @@ _SEARCH_METHODS = ("scan", "scan_unrolled", "sort", "compare_all")
 
 @struct.dataclass
 class ReplayState:
-    """Replay buffer state. Capacity C = leading size of `storage`; slots padded to n_blocks * block_size.
+    """Replay buffer state. Capacity C = leading size of `storage`; fan-out k = sqrt(block_size).
 
-    Slot i lives at block i // block_size, position i % block_size.
+    Slot i lives at block i // k^2, position i % k^2; slots past C (padding) are never valid.
 
     Attributes:
       storage: transition pytree, each leaf [C, ...].
-      priority: f32[n_blocks, block_size] p_i = |delta_i| + epsilon (max priority at insertion); 0 = unwritten.
-      pa: f32[3, n_blocks, block_size] p_i^alpha in the row of the slot's tier, 0 in the other two rows and
-        on unwritten slots: tier membership and validity are `pa > 0`, and one gather gives a tier's row.
+      priority: f32[n_blocks, k^2] p_i = |delta_i| + epsilon (max priority at insertion); 0 = unwritten.
+      pa: f32[3, n_blocks, k^2] p_i^alpha in the row of the slot's tier, 0 in the other two rows and on
+        unwritten slots: tier membership and validity are `pa > 0`, and one gather gives a tier's row.
       block_mass: f32[3, n_blocks] sum of `pa` over each block, recomputed from the leaves on every write.
       block_count: i32[3, n_blocks] number of slots of each tier in each block.
       insert_pos: i32[] next slot to write (FIFO ring).
@@ -113,20 +114,26 @@ def capacity_of(state: ReplayState) -> int:
     return int(jax.tree.leaves(state.storage)[0].shape[0])
 
 
-def init(example_transition: Any, capacity: int = 10_000, block_size: int | None = None) -> ReplayState:
+def init(example_transition: Any, capacity: int = 10_000, fanout: int | None = None) -> ReplayState:
     """Empty buffer for transitions shaped like `example_transition` (ONE transition, no batch axis).
 
-    `block_size` (static) defaults to ceil(sqrt(capacity)), which balances the two search levels.
+    `fanout` k (static) defaults to the smallest k with k^4 >= capacity (10 at 10k, 32 at 1M): blocks hold
+    k^2 slots, n_blocks = k * ceil(C / k^3), so every search level chooses among at most k children.
     """
     if not isinstance(capacity, int) or capacity < 1:
         raise ValueError(f"capacity must be an int >= 1, got {capacity!r}")
-    if block_size is None:
-        block_size = math.isqrt(capacity - 1) + 1
-    if not isinstance(block_size, int) or not (1 <= block_size <= capacity):
-        raise ValueError(f"block_size must be an int in [1, capacity={capacity}], got {block_size!r}")
+    if fanout is None:
+        fanout = max(2, math.ceil(capacity**0.25))
+        while (fanout - 1) ** 4 >= capacity and fanout > 2:
+            fanout -= 1
+        while fanout**4 < capacity:
+            fanout += 1
+    if not isinstance(fanout, int) or not (2 <= fanout <= 4096):
+        raise ValueError(f"fanout must be an int in [2, 4096], got {fanout!r}")
     if not jax.tree.leaves(example_transition):
         raise ValueError("example_transition must be a pytree with at least one array leaf")
-    n_blocks = -(-capacity // block_size)
+    n_blocks = fanout * -(-capacity // fanout**3)
+    block_size = fanout**2
     storage = jax.tree.map(
         lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example_transition
     )
@@ -345,23 +352,33 @@ def expected_batch_share(state: ReplayState, params: ReplayParams, batch_size: i
     return jnp.where(params.ratio_mode == _FLAT, flat, strat)
 
 
-def _pick(cs: jax.Array, u: jax.Array, method: str) -> jax.Array:
-    """Inverse CDF per row: for cs f32[n, m] (non-decreasing rows) and u f32[n] in [0, 1), the index i of
-    each row with cs[i-1] <= u * cs[-1] < cs[i].
+def _prefix(x: jax.Array) -> jax.Array:
+    """Inclusive prefix sums along the last axis of a short row (n <= fan-out)."""
+    n = x.shape[-1]
+    if n >= 24:  # one fused masked sum beats log2(n) scan passes for longer rows on CPU
+        tri = jnp.arange(n)[:, None] <= jnp.arange(n)[None, :]
+        return jnp.sum(jnp.where(tri, x[..., :, None], 0.0), axis=-2)
+    return jax.lax.associative_scan(jnp.add, x, axis=-1)
 
-    Clamped to the first index that reaches the row total, so a zero-mass entry (cs[i] == cs[i-1]) is never
-    returned even when u * total rounds up to the total. Returns 0 for an all-zero row. "compare_all"
-    counts entries <= target in one fused pass; other methods go through `jnp.searchsorted`.
+
+def _choose(x: jax.Array, u: jax.Array, method: str) -> jax.Array:
+    """Inverse CDF per row: for masses x f32[B, n] >= 0 and u f32[B] in [0, 1), child i with probability
+    x[i] / sum(x) (up to float32 rounding of n <= k terms).
+
+    The result always has x[i] > 0 when the row has any mass: a rounding-induced miss (a zero-mass child,
+    or u * total rounding up to the total) falls back to the row's largest child. Returns 0 for an all-zero
+    row. "compare_all" counts prefix sums <= target in one fused pass; other methods use jnp.searchsorted.
     """
-    total = cs[:, -1]
-    target = u * total
+    n = x.shape[-1]
+    cs = _prefix(x)
+    target = u * cs[:, -1]
     if method == "compare_all":
         i = jnp.sum(cs <= target[:, None], axis=1, dtype=jnp.int32)
-        last = jnp.sum(cs < total[:, None], axis=1, dtype=jnp.int32)
     else:
-        search = jax.vmap(lambda c, v, side: jnp.searchsorted(c, v, side=side, method=method), (0, 0, None))
-        i, last = search(cs, target, "right"), search(cs, total, "left")
-    return jnp.minimum(i, last).astype(jnp.int32)
+        i = jax.vmap(lambda c, v: jnp.searchsorted(c, v, side="right", method=method))(cs, target)
+    i = jnp.minimum(i, n - 1).astype(jnp.int32)
+    hit = jnp.take_along_axis(x, i[:, None], axis=1)[:, 0] > 0
+    return jnp.where(hit, i, jnp.argmax(x, axis=1).astype(jnp.int32))
 
 
 def sample(
@@ -386,8 +403,9 @@ def sample(
         raise ValueError(f"batch_size must be an int in [1, capacity={cap}], got {batch_size!r}")
     if search_method not in _SEARCH_METHODS:
         raise ValueError(f"search_method must be one of {_SEARCH_METHODS}, got {search_method!r}")
-    bs = state.priority.shape[1]
-    u = jax.random.uniform(key, (3, batch_size))  # tier (flat mode), block, slot
+    n_blocks, bs = state.priority.shape
+    k = math.isqrt(bs)
+    u = jax.random.uniform(key, (5, batch_size))  # tier (flat mode), group, block, sub-block, slot
     mass, sizes = tier_masses(state), tier_sizes(state)
     total = jnp.sum(mass)
     q = tier_quotas(tier_ratios(state, params), batch_size)
@@ -396,15 +414,20 @@ def sample(
     # Tier of each draw: deterministic quotas (H first), or proportional to mass in flat mode.
     draw = jnp.arange(batch_size)
     strat_tier = (draw >= q[0]).astype(jnp.int32) + (draw >= q[0] + q[1]).astype(jnp.int32)
-    flat_tier = _pick(jnp.broadcast_to(jnp.cumsum(mass), (batch_size, NUM_TIERS)), u[0], search_method)
+    flat_tier = _choose(jnp.broadcast_to(mass, (batch_size, NUM_TIERS)), u[0], search_method)
     tiers = jnp.where(flat, flat_tier, strat_tier)
 
-    # Level 1: block by the tier's cumulative block masses. Level 2: slot inside the block.
-    blocks = _pick(jnp.cumsum(state.block_mass, axis=1)[tiers], u[1], search_method)
-    rows = state.pa[tiers, blocks]  # [B, bs], already zero outside the tier
-    slots = _pick(jnp.cumsum(rows, axis=1), u[2], search_method)
-    indices = blocks * bs + slots
-    pa_i = jnp.take_along_axis(rows, slots[:, None], axis=1)[:, 0]
+    # Descend the implicit tree: group of k blocks, block, sub-block of k slots, slot. Every level's child
+    # masses are summed from exact stored values (block sums or leaves), so no error accumulates.
+    bm = state.block_mass.reshape(NUM_TIERS, n_blocks // k, k)  # [3, groups, k]
+    group = _choose(jnp.sum(bm, axis=-1)[tiers], u[1], search_method)
+    blocks = group * k + _choose(bm[tiers, group], u[2], search_method)
+    rows = state.pa[tiers, blocks].reshape(batch_size, k, k)  # [B, k, k], zero outside the tier
+    sub = _choose(jnp.sum(rows, axis=-1), u[3], search_method)
+    leaves = jnp.take_along_axis(rows, sub[:, None, None], axis=1)[:, 0]  # [B, k]
+    pos = _choose(leaves, u[4], search_method)
+    indices = blocks * bs + sub * k + pos
+    pa_i = jnp.take_along_axis(leaves, pos[:, None], axis=1)[:, 0]
     ok = pa_i > 0
 
     # Importance weights. Eq. (5): N = size of the draw's group (tier, or whole buffer when flat),

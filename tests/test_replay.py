@@ -40,9 +40,9 @@ quotas_any_batch = jax.jit(replay.tier_quotas)  # batch size traced: one compile
 batch_share = jax.jit(replay.expected_batch_share, static_argnums=2)
 
 
-def filled(td, capacity, params, block_size=None, new_td=None):
+def filled(td, capacity, params, fanout=None, new_td=None):
     """Buffer with len(td) transitions added one at a time; optionally one update of every slot."""
-    state = replay.init(EXAMPLE, capacity, block_size)
+    state = replay.init(EXAMPLE, capacity, fanout)
     for i, d in enumerate(td):
         state = add(state, batch_of([i]), jnp.asarray([d], jnp.float32), params)
     if new_td is not None:
@@ -80,8 +80,8 @@ def test_make_params_rejects_bad_values(kwargs, field):
 def test_static_errors():
     with pytest.raises(ValueError, match="capacity"):
         replay.init(EXAMPLE, 0)
-    with pytest.raises(ValueError, match="block_size"):
-        replay.init(EXAMPLE, 10, block_size=11)
+    with pytest.raises(ValueError, match="fanout"):
+        replay.init(EXAMPLE, 10, fanout=1)
     state = replay.init(EXAMPLE, 8)
     with pytest.raises(ValueError, match="batch_size"):
         replay.sample(jax.random.key(0), state, 9, replay.PRESETS["ss_per"])
@@ -241,7 +241,7 @@ def test_empty_buffer_sample_has_zero_weights():
 
 def test_ring_wraps_in_fifo_order():
     rp = replay.PRESETS["dqn"]
-    state = replay.init(EXAMPLE, 5, block_size=2)
+    state = replay.init(EXAMPLE, 5, fanout=2)
     state = add(state, batch_of([0, 1, 2]), jnp.zeros(3), rp)
     state = add(state, batch_of([3, 4, 5, 6]), jnp.zeros(4), rp)  # crosses the end
     np.testing.assert_array_equal(state.storage["reward"], [5, 6, 2, 3, 4])
@@ -249,7 +249,7 @@ def test_ring_wraps_in_fifo_order():
     state = add(state, batch_of(np.arange(7, 19)), jnp.zeros(12), rp)  # n > capacity: last 5 kept
     np.testing.assert_array_equal(state.storage["reward"], [15, 16, 17, 18, 14])
     assert int(state.insert_pos) == 4 and int(state.count) == 5
-    np.testing.assert_array_equal(state.priority.reshape(-1) > 0, [True] * 5 + [False])  # padding slot
+    np.testing.assert_array_equal(state.priority.reshape(-1) > 0, [True] * 5 + [False] * 3)  # padding
     np.testing.assert_array_equal(replay.tier_sizes(state), [0, 0, 5])
 
 
@@ -299,10 +299,10 @@ def test_expected_share_exact_at_one_million():
 
 
 def uneven_state(params, with_m=True):
-    """Capacity 40 (blocks of 7, padding slots), 33 written, tiers uneven, M optionally empty."""
+    """Capacity 40 (fan-out 3: 54 slots with padding), 33 written, tiers uneven, M optionally empty."""
     rng = np.random.default_rng(1)
     td0 = rng.uniform(0.0, 1.5, 33) if with_m else np.where(rng.uniform(size=33) < 0.3, 1.0, 0.05)
-    state = filled(td0, 40, params, block_size=7)
+    state = filled(td0, 40, params, fanout=3)
     td1 = rng.exponential(0.5, 33)
     if not with_m:
         td1 = np.where(td1 < 0.4, 0.05, td1 + 0.6)
@@ -352,7 +352,7 @@ def test_stratified_batch_has_exact_quotas():
 @settings(max_examples=25, deadline=None)
 def test_never_samples_invalid_slot(tds, updates, n_updates, preset, seed):
     rp = replay.PRESETS[preset]
-    state = replay.init(EXAMPLE, 12, block_size=5)
+    state = replay.init(EXAMPLE, 12, fanout=2)
     for i, d in enumerate(tds):  # one at a time: a single compiled `add`
         state = add(state, batch_of([i]), jnp.asarray([d], jnp.float32), rp)
     for k in range(n_updates):
@@ -373,7 +373,7 @@ def test_never_samples_invalid_slot(tds, updates, n_updates, preset, seed):
 def episode(params, key):
     """Add, sample, update, add, sample: returns what the trainer would see."""
     k0, k1, k2, k3 = jax.random.split(key, 4)
-    state = replay.init(EXAMPLE, 24, block_size=5)
+    state = replay.init(EXAMPLE, 24, fanout=3)
     state = replay.add(state, batch_of(jnp.arange(20)), jax.random.uniform(k0, (20,)) * 1.2, params)
     smp = replay.sample(k1, state, 8, params)
     state = replay.update_priorities(state, smp.indices, jax.random.normal(k2, (8,)), params, smp.tiers)
