@@ -80,6 +80,35 @@ def wall_distance(x, y, angle, h=ARENA_HALF):
     return min(ts)
 
 
+def ray_circle(x, y, angle, centre, r):
+    c, s = np.cos(angle), np.sin(angle)
+    px, py = x - centre[0], y - centre[1]
+    b = px * c + py * s
+    disc = b * b - (px * px + py * py - r * r)
+    if disc < 0:
+        return np.inf
+    t = -b - np.sqrt(disc)
+    return t if t >= 0 else np.inf
+
+
+def ray_rect(x, y, angle, pose, half):
+    """Slab test against a rectangle of half extents `half` at (cx, cy, yaw)."""
+    cx, cy, yaw = pose
+    cs, sn = np.cos(yaw), np.sin(yaw)
+    rx, ry = x - cx, y - cy
+    p = np.array([cs * rx + sn * ry, -sn * rx + cs * ry])
+    d = np.array([np.cos(angle - yaw), np.sin(angle - yaw)])
+    lo, hi = -np.inf, np.inf
+    for i in range(2):
+        if abs(d[i]) < 1e-12:
+            if abs(p[i]) > half[i]:
+                return np.inf
+            continue
+        t1, t2 = (-half[i] - p[i]) / d[i], (half[i] - p[i]) / d[i]
+        lo, hi = max(lo, min(t1, t2)), min(hi, max(t1, t2))
+    return lo if (lo <= hi and lo >= 0) else np.inf
+
+
 # ---------------------------------------------------------------------------- validation
 def test_bad_config_and_params_raise_before_tracing():
     with pytest.raises(ValueError, match="n_beams"):
@@ -152,6 +181,25 @@ def test_lidar_matches_analytic_wall_capsule_and_box(kit):
     expected = [wall_distance(x, y, a + th) for a in env.beam_angles]
     expected[0] = 1.0 - 0.12
     np.testing.assert_allclose(scan, expected, atol=0.01)
+
+    # off-centre hits: a rotated box (obstacle_2, half 0.25 x 0.1) and a capsule (obstacle_4, r 0.15) placed
+    # near beams 3 and 5 with lateral offsets, against a general 2-D ray caster
+    x2, y2, th2 = -0.4, 0.5, -2.0
+    a3, a5 = th2 + env.beam_angles[3], th2 + env.beam_angles[5]
+    box = (x2 + 0.9 * np.cos(a3) - 0.05 * np.sin(a3), y2 + 0.9 * np.sin(a3) + 0.05 * np.cos(a3), 0.7)
+    cap = (x2 + 1.2 * np.cos(a5) + 0.08 * np.sin(a5), y2 + 1.2 * np.sin(a5) - 0.08 * np.cos(a5), 0.0)
+    s2 = scene(env, s, (x2, y2, th2), (1.5, 1.5), {2: box, 4: cap})
+    scan2 = np.asarray(kit["observe"](jax.random.key(0), s2, params)["scan"])
+    expected = []
+    for a in th2 + env.beam_angles:
+        hits = [
+            wall_distance(x2, y2, a),
+            ray_rect(x2, y2, a, box, (0.25, 0.1)),
+            ray_circle(x2, y2, a, cap, 0.15),
+        ]
+        expected.append(min(hits))
+    assert expected[3] < 1.0 and expected[5] < 1.2  # both obstacles are really in the scan
+    np.testing.assert_allclose(scan2, expected, atol=0.01)
 
     # the paper's 10-dim vector: 5 sector minima, pose, goal displacement, normalized
     v = np.asarray(kit["observe"](jax.random.key(0), s, params)["vector"])
