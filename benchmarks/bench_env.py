@@ -45,18 +45,18 @@ def make_rollout(env, step_fn, batch: int, steps: int):
     """jit(key, state, params) -> (state, checksum): `steps` vmapped steps with random actions."""
     vstep = jax.vmap(step_fn, in_axes=(0, 0, 0, None))
 
-    def body(carry, key):
-        state, acc, params = carry
-        k_act, k_step = jax.random.split(key)
-        action = jax.random.randint(k_act, (batch,), 0, env.num_actions)
-        out = vstep(jax.random.split(k_step, batch), state, action, params)
-        obs, state, reward = out[0], out[1], out[2]
-        acc = acc + reward.sum() + sum(jnp.sum(x) for x in jax.tree.leaves(obs))
-        return (state, acc, params), None
-
     @jax.jit
     def rollout(key, state, params):
-        (state, acc, _), _ = jax.lax.scan(body, (state, jnp.float32(0), params), jax.random.split(key, steps))
+        def body(carry, key):  # params (and its bank) stay out of the carry: a loop-invariant input
+            state, acc = carry
+            k_act, k_step = jax.random.split(key)
+            action = jax.random.randint(k_act, (batch,), 0, env.num_actions)
+            out = vstep(jax.random.split(k_step, batch), state, action, params)
+            obs, state, reward = out[0], out[1], out[2]
+            acc = acc + reward.sum() + sum(jnp.sum(x) for x in jax.tree.leaves(obs))
+            return (state, acc), None
+
+        (state, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)), jax.random.split(key, steps))
         return state, acc
 
     return rollout
