@@ -53,8 +53,8 @@ def fake_td(key: jax.Array, transitions, batch: int) -> jax.Array:
     return jax.random.exponential(key, (batch,)) * 0.5 + 1e-3 * transitions["reward"]
 
 
-def timed(fn, carry, key, repeats: int) -> tuple[float, object]:
-    """Median seconds of fn(carry, key) over `repeats` runs after one compile/warm-up run."""
+def timed(fn, carry, key, repeats: int) -> tuple[tuple[float, float], object]:
+    """(median, min) seconds of fn(carry, key) over `repeats` runs after one compile/warm-up run."""
     carry, out = fn(carry, key)
     jax.block_until_ready(out)
     times = []
@@ -63,7 +63,7 @@ def timed(fn, carry, key, repeats: int) -> tuple[float, object]:
         carry, out = fn(carry, jax.random.fold_in(key, r))
         jax.block_until_ready((carry, out))
         times.append(time.perf_counter() - t0)
-    return float(np.median(times)), carry
+    return (float(np.median(times)), float(np.min(times))), carry
 
 
 # ---------------------------------------------------------------- ours
@@ -192,9 +192,9 @@ def main() -> None:
     B, T = args.batch, args.iters
 
     def record(capacity, name, seconds, note=""):
-        us = seconds / T * 1e6
-        rows.append({"capacity": capacity, "buffer": name, "us_per_iter": us, "note": note})
-        print(f"C={capacity:>9} {name:<34} {us:10.1f} us/iter {note}", flush=True)
+        us, us_min = (x / T * 1e6 for x in seconds)
+        rows.append({"capacity": capacity, "buffer": name, "us_per_iter": us, "us_min": us_min, "note": note})
+        print(f"C={capacity:>9} {name:<34} {us:10.1f} (min {us_min:.1f}) us/iter {note}", flush=True)
 
     for capacity in (int(c) for c in args.capacities.split(",")):
         run = jax.jit(uniform_runner(B, T), donate_argnums=0)
@@ -210,7 +210,9 @@ def main() -> None:
                 if m_i > 0 and name != "ss_per":
                     continue
                 run = jax.jit(ours_runner(B, T, method), donate_argnums=0)
-                sec, carry = timed(run, (state, jax.tree.map(jnp.copy, rp), jnp.float32(0)), key, args.repeats)
+                sec, carry = timed(
+                    run, (state, jax.tree.map(jnp.copy, rp), jnp.float32(0)), key, args.repeats
+                )
                 state = carry[0]
                 record(capacity, f"ours {name}", sec, f"searchsorted {method}")
         del state, carry
@@ -250,7 +252,7 @@ def main() -> None:
         "",
         "| capacity | buffer | us / iter | ratio to uniform | note |",
     ]
-    lines.append("|---:|---|---:|---:|---|")
+    lines.append("|---:|---|---:|---:|---:|---|")
     base = {r["capacity"]: r["us_per_iter"] for r in rows if r["buffer"] == "uniform ring buffer"}
     for r in rows:
         ratio = r["us_per_iter"] / base[r["capacity"]]

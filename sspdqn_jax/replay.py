@@ -233,6 +233,19 @@ def add(state: ReplayState, transitions: Any, td_errors: jax.Array, params: Repl
     )
 
 
+def _last_occurrence(indices: jax.Array) -> jax.Array:
+    """bool[n]: True where no later entry has the same index (pairwise for mini-batches, sort for big n)."""
+    n = indices.shape[0]
+    if n <= 1024:
+        k = jnp.arange(n)
+        later_same = (indices[None, :] == indices[:, None]) & (k[None, :] > k[:, None])
+        return ~jnp.any(later_same, axis=1)
+    order = jnp.argsort(indices, stable=True)
+    srt = indices[order]
+    last_in_run = jnp.append(srt[1:] != srt[:-1], True)
+    return jnp.zeros(n, bool).at[order].set(last_in_run)
+
+
 def update_priorities(
     state: ReplayState,
     indices: jax.Array,
@@ -263,9 +276,7 @@ def update_priorities(
     tier_mean = jnp.where(n_t > 0, sum_t / jnp.maximum(n_t, 1), state.tier_mean_td)
 
     # Duplicates: only the last draw of a slot writes, so a slot can never end up in two tiers.
-    k = jnp.arange(indices.shape[0])
-    later_same = (indices[None, :] == indices[:, None]) & (k[None, :] > k[:, None])
-    writes = was_valid & ~jnp.any(later_same, axis=1)
+    writes = was_valid & _last_occurrence(indices)
     p = d + params.epsilon
     new_tier = jnp.where(params.retier > 0.5, tier_of(d, params), cur_tier)
     state = _set_slots(state, jnp.where(writes, b, n_blocks), s, p, _alpha_power(p, params.alpha), new_tier)
@@ -353,32 +364,36 @@ def expected_batch_share(state: ReplayState, params: ReplayParams, batch_size: i
 
 
 def _prefix(x: jax.Array) -> jax.Array:
-    """Inclusive prefix sums along the last axis of a short row (n <= fan-out)."""
-    n = x.shape[-1]
-    if n >= 24:  # one fused masked sum beats log2(n) scan passes for longer rows on CPU
-        tri = jnp.arange(n)[:, None] <= jnp.arange(n)[None, :]
-        return jnp.sum(jnp.where(tri, x[..., :, None], 0.0), axis=-2)
-    return jax.lax.associative_scan(jnp.add, x, axis=-1)
+    """Inclusive prefix sums along the last axis of a short row (n <= fan-out), as a sequential chain.
+
+    A chain c_j = c_{j-1} + x_j is monotone under IEEE rounding (x_j >= 0), and c_j == c_{j-1} exactly when
+    x_j == 0; `_choose` relies on both. XLA fuses the unrolled chain into one elementwise loop.
+    """
+    out = [x[..., 0]]
+    for j in range(1, x.shape[-1]):
+        out.append(out[-1] + x[..., j])
+    return jnp.stack(out, axis=-1)
 
 
 def _choose(x: jax.Array, u: jax.Array, method: str) -> jax.Array:
     """Inverse CDF per row: for masses x f32[B, n] >= 0 and u f32[B] in [0, 1), child i with probability
     x[i] / sum(x) (up to float32 rounding of n <= k terms).
 
-    The result always has x[i] > 0 when the row has any mass: a rounding-induced miss (a zero-mass child,
-    or u * total rounding up to the total) falls back to the row's largest child. Returns 0 for an all-zero
-    row. "compare_all" counts prefix sums <= target in one fused pass; other methods use jnp.searchsorted.
+    i = #{j : c_j <= u * c_last}, clamped to the first j with c_j == c_last. With a monotone chain c this
+    always gives c_i > c_{i-1}, i.e. x[i] > 0, even when u * total rounds up to the total, so a zero-mass
+    child is never chosen when the row has any mass; an all-zero row gives 0. "compare_all" counts in
+    one fused pass; other methods go through jnp.searchsorted.
     """
-    n = x.shape[-1]
     cs = _prefix(x)
-    target = u * cs[:, -1]
+    total = cs[:, -1]
+    target = u * total
     if method == "compare_all":
         i = jnp.sum(cs <= target[:, None], axis=1, dtype=jnp.int32)
+        last = jnp.sum(cs < total[:, None], axis=1, dtype=jnp.int32)
     else:
-        i = jax.vmap(lambda c, v: jnp.searchsorted(c, v, side="right", method=method))(cs, target)
-    i = jnp.minimum(i, n - 1).astype(jnp.int32)
-    hit = jnp.take_along_axis(x, i[:, None], axis=1)[:, 0] > 0
-    return jnp.where(hit, i, jnp.argmax(x, axis=1).astype(jnp.int32))
+        search = jax.vmap(lambda c, v, side: jnp.searchsorted(c, v, side=side, method=method), (0, 0, None))
+        i, last = search(cs, target, "right"), search(cs, total, "left")
+    return jnp.minimum(i, last).astype(jnp.int32)
 
 
 def sample(
