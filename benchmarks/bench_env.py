@@ -3,7 +3,7 @@
     python benchmarks/bench_env.py --env grid --batches 1,1000,65536 --steps 200 --out results/bench
 
 For each batch size it times (after a warm-up call that compiles, excluded) the median of `--repeats` runs of
-`--steps` vmapped steps, with `block_until_ready`. Every observation leaf and the reward are folded into the
+`--steps` vmapped steps, with `block_until_ready`, the variants' repeats interleaved. Every observation leaf and the reward are folded into the
 scan carry, so XLA cannot drop the depth image or any other work. Two variants:
   auto-reset  `env.step`: the real training path (reset branch evaluated every step under vmap),
   no reset    `env.step_env`: the same transition without the auto-reset (episodes simply run on),
@@ -62,20 +62,29 @@ def make_rollout(env, step_fn, batch: int, steps: int):
     return rollout
 
 
-def time_variant(env, params, step_fn, batch, steps, repeats, key):
+def time_variants(env, params, variants, batch, steps, repeats, key) -> dict:
+    """Median time of each variant; repeats are interleaved (A, B, A, B, ...) so that load from other jobs on a
+    shared machine hits all variants alike and their ratio (the auto-reset cost) stays meaningful."""
     k_reset, k_run = jax.random.split(key)
-    _, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(k_reset, batch), params)
-    rollout = make_rollout(env, step_fn, batch, steps)
-    t0 = time.perf_counter()
-    state, acc = jax.block_until_ready(rollout(jax.random.fold_in(k_run, 0), state, params))
-    compile_s = time.perf_counter() - t0
-    times = []
-    for r in range(repeats):
+    _, state0 = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(k_reset, batch), params)
+    runs = {}
+    for name, fn in variants:
+        rollout = make_rollout(env, fn, batch, steps)
         t0 = time.perf_counter()
-        state, acc = jax.block_until_ready(rollout(jax.random.fold_in(k_run, r + 1), state, params))
-        times.append(time.perf_counter() - t0)
-    median = statistics.median(times)
-    return {"steps_per_s": batch * steps / median, "median_s": median, "first_call_s": compile_s}
+        state, _ = jax.block_until_ready(rollout(jax.random.fold_in(k_run, 0), state0, params))
+        runs[name] = {"rollout": rollout, "state": state, "first": time.perf_counter() - t0, "times": []}
+    for r in range(repeats):
+        for run in runs.values():
+            t0 = time.perf_counter()
+            run["state"], _ = jax.block_until_ready(
+                run["rollout"](jax.random.fold_in(k_run, r + 1), run["state"], params)
+            )
+            run["times"].append(time.perf_counter() - t0)
+    out = {}
+    for name, run in runs.items():
+        median = statistics.median(run["times"])
+        out[name] = {"steps_per_s": batch * steps / median, "median_s": median, "first_call_s": run["first"]}
+    return out
 
 
 def time_bank(env, params, repeats, key):
@@ -122,6 +131,7 @@ def main(argv=None) -> dict:
     if not batches or min(batches) < 1 or args.steps < 1 or args.repeats < 1:
         raise ValueError("--batches must be positive ints, --steps and --repeats >= 1")
 
+    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     env, params = make_env(args.env, args.size, args.bank_size)
     key = jax.random.key(0)
     variants = [("auto-reset", env.step)]
@@ -130,10 +140,12 @@ def main(argv=None) -> dict:
     rows = []
     for batch in batches:
         row = {"batch": batch}
-        for name, fn in variants:
-            row[name] = time_variant(
-                env, params, fn, batch, args.steps, args.repeats, jax.random.fold_in(key, batch)
+        row.update(
+            time_variants(
+                env, params, variants, batch, args.steps, args.repeats, jax.random.fold_in(key, batch)
             )
+        )
+        for name, _ in variants:
             print(f"batch {batch:>7} {name:>10}: {row[name]['steps_per_s']:,.0f} env-steps/s", flush=True)
         rows.append(row)
     result = {
@@ -144,6 +156,10 @@ def main(argv=None) -> dict:
         "jax": jax.__version__,
         "commit": commit(),
         "command": "python benchmarks/bench_env.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "load_avg_1min": [
+            round(load_before, 2),
+            round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
+        ],
         "steps": args.steps,
         "repeats": args.repeats,
         "rows": rows,
@@ -165,7 +181,7 @@ def write(result: dict, out: str) -> None:
         f"- command: `{result['command']}`",
         f"- date: {result['date']}; device: {result['device']}; host: {result['host']}",
         f"- jax {result['jax']}; commit {result['commit']}; {result['steps']} steps per call, "
-        f"median of {result['repeats']}",
+        f"median of {result['repeats']}; 1-min load average before / after: {result['load_avg_1min']}",
         "",
         "| batch | env-steps/s (auto-reset) | env-steps/s (no reset) | auto-reset cost | first call (s) |",
         "|---:|---:|---:|---:|---:|",
