@@ -110,12 +110,11 @@ class LidarNav:
         self.n_beams, self.num_actions = n_beams, n_actions
         self.control_period, self.n_substeps = float(control_period), n_substeps
 
+        # Two views of one XML: `contact_model` only detects contacts (mjx.collision); `model` steps the
+        # physics with contacts disabled, so mjx.step runs no constraint solver (its while-loops are most of a
+        # step's cost). Contact forces would never act anyway: the robot stops at its first contact pose
+        # (see _physics and docs/lidar_nav.md, "Collision").
         mj = mujoco.MjModel.from_xml_path(ASSET)
-        mj.opt.timestep = control_period / n_substeps
-        # Two views of one XML. `contact_model` only detects contacts (mjx.collision); `model` steps the
-        # physics with contacts disabled, so no constraint solver runs: the robot stops at its first contact
-        # pose (see _physics), so contact forces would never act anyway, and the solver's while-loops are most
-        # of an mjx.step's cost (docs/lidar_nav.md, "Collision").
         self.contact_model = mjx.put_model(mj, impl="jax")
         self._contact_data0 = mjx.make_data(self.contact_model)
         mj = mujoco.MjModel.from_xml_path(ASSET)

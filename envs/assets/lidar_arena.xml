@@ -8,7 +8,8 @@
   - per-episode layouts come from mocap bodies (Data.mocap_pos / mocap_quat), never from a new model.
   Collision filter: the robot has contype 1 / conaffinity 0, every obstacle contype 0 / conaffinity 1, so the
   only collision pairs MJX builds are robot-vs-wall and robot-vs-obstacle (obstacles never collide with each
-  other or with the walls). condim 1 (frictionless) keeps one constraint row per contact.
+  other or with the walls). The env steps this model with contacts disabled and uses the pairs only to detect
+  a collision (mjx.collision), so contact parameters (condim 1, solref) never act.
 -->
 <mujoco model="lidar_arena">
   <option timestep="0.125" integrator="implicitfast" gravity="0 0 0" iterations="4" ls_iterations="4"/>
