@@ -97,12 +97,11 @@ class EnvState:
 
 
 @functools.cache
-def _move_tables(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
-    """Static index tables over flat cells (sinks: h*w = off-map / occupied, h*w + 1 = free).
+def _move_tables(h: int, w: int) -> np.ndarray:
+    """Static index table over flat cells (sinks: h*w = off-map / occupied, h*w + 1 = free).
 
     cells int32[3, 8, h*w]: for a forward move from cell c with heading k, the target cell and the two
-    orthogonal side cells a diagonal move passes (the free sink for straight moves). pred int32[8, h*w]: the
-    cell a forward move with heading k into cell c comes from (the occupied sink if it is off the map).
+    orthogonal side cells a diagonal move passes (the free sink for straight moves).
     """
     off, free = h * w, h * w + 1
     rows, cols = np.divmod(np.arange(h * w), w)
@@ -111,13 +110,11 @@ def _move_tables(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
         return np.where((r >= 0) & (r < h) & (c >= 0) & (c < w), r * w + c, off)
 
     cells = np.empty((3, NUM_HEADINGS, h * w), np.int32)
-    pred = np.empty((NUM_HEADINGS, h * w), np.int32)
     for k, (dr, dc) in enumerate(DIRS):
         cells[0, k] = flat(rows + dr, cols + dc)
         cells[1, k] = flat(rows + dr, cols) if dr and dc else free
         cells[2, k] = flat(rows, cols + dc) if dr and dc else free
-        pred[k] = flat(rows - dr, cols - dc)
-    return cells, pred
+    return cells
 
 
 def can_move(obstacles: jax.Array) -> jax.Array:
@@ -127,37 +124,49 @@ def can_move(obstacles: jax.Array) -> jax.Array:
     the two cells is an obstacle: no corner cutting, the robot has a body.
     """
     h, w = obstacles.shape
-    cells, _ = _move_tables(h, w)
+    cells = _move_tables(h, w)
     occ = jnp.concatenate([jnp.asarray(obstacles, bool).ravel(), jnp.array([True, False])])
     return ~jnp.any(occ[jnp.asarray(cells)], axis=0).reshape(NUM_HEADINGS, h, w)
 
 
-def bfs_distances(obstacles: jax.Array, start: jax.Array, heading: jax.Array) -> jax.Array:
-    """int32[8, H, W]: fewest actions from (start, heading) to each (heading, cell); huge if unreachable.
+def _shift_bits(rows: jax.Array, dr: int, dc: int) -> jax.Array:
+    """Packed rows uint32[..., H] of a cell set -> the set moved by (dr, dc), static |dr|, |dc| <= 1."""
+    if dc:
+        rows = rows << jnp.uint32(1) if dc > 0 else rows >> jnp.uint32(1)
+    if dr:
+        zero = jnp.zeros_like(rows[..., :1])
+        rows = jnp.concatenate([zero, rows[..., :-1]] if dr > 0 else [rows[..., 1:], zero], axis=-1)
+    return rows
 
-    Breadth-first search over (heading, cell) with the env's three actions, written as "pull" steps over
-    static predecessor tables (one gather per level) because that compiles fast under vmap.
+
+def bfs_cell_distances(obstacles: jax.Array, start: jax.Array, heading: jax.Array) -> jax.Array:
+    """int32[H, W]: fewest actions from (start, heading) until the robot stands on each cell (any heading);
+    huge where unreachable.
+
+    Breadth-first search over (heading, cell) with the env's three actions and collision rule, bit-parallel:
+    the frontier of each heading is one packed uint32 row per grid row, so a level is 8 shifts and a roll.
     """
     h, w = obstacles.shape
-    _, pred = _move_tables(h, w)
-    legal = can_move(obstacles).reshape(NUM_HEADINGS, h * w)
-    pred_flat = jnp.asarray(pred + (np.arange(NUM_HEADINGS) * (h * w + 1))[:, None])
-    frontier = jnp.zeros((NUM_HEADINGS, h * w), bool).at[heading, start[0] * w + start[1]].set(True)
-    dist = jnp.where(frontier, 0, _INF).astype(jnp.int32)
+    legal = pack_rows(can_move(obstacles))  # uint32[8, H]: moving forward from this cell is legal
+    start_bit = jnp.left_shift(jnp.uint32(1), start[1].astype(jnp.uint32))
+    frontier = jnp.zeros((NUM_HEADINGS, h), jnp.uint32).at[heading, start[0]].set(start_bit)
+    dist = jnp.full((h, w), _INF, jnp.int32).at[start[0], start[1]].set(0)
 
     def body(carry):
-        frontier, dist, k = carry
-        movers = jnp.pad(frontier & legal, ((0, 0), (0, 1))).ravel()  # + a False sink column per heading
-        new = movers[pred_flat] | jnp.roll(frontier, 1, axis=0) | jnp.roll(frontier, -1, axis=0)
-        new = new & (dist == _INF)
-        return new, jnp.where(new, k + 1, dist), k + 1
+        frontier, visited, dist, k = carry
+        movers = frontier & legal
+        fwd = jnp.stack([_shift_bits(movers[i], int(dr), int(dc)) for i, (dr, dc) in enumerate(DIRS)])
+        new = (fwd | jnp.roll(frontier, 1, axis=0) | jnp.roll(frontier, -1, axis=0)) & ~visited
+        reached = unpack_rows(jnp.bitwise_or.reduce(new, axis=0), w)
+        dist = jnp.where(reached & (dist == _INF), k + 1, dist)
+        return new, visited | new, dist, k + 1
 
     def cond(carry):
-        frontier, _, k = carry
-        return jnp.any(frontier) & (k < NUM_HEADINGS * h * w)
+        frontier, _, _, k = carry
+        return jnp.any(frontier != 0) & (k < NUM_HEADINGS * h * w)
 
-    _, dist, _ = jax.lax.while_loop(cond, body, (frontier, dist, jnp.int32(0)))
-    return dist.reshape(NUM_HEADINGS, h, w)
+    _, _, dist, _ = jax.lax.while_loop(cond, body, (frontier, frontier, dist, jnp.int32(0)))
+    return dist
 
 
 def _random_cell(u: jax.Array, mask: jax.Array) -> jax.Array:
@@ -182,7 +191,7 @@ def sample_episode(u: jax.Array, obstacles: jax.Array, min_dist: jax.Array):
     h, w = obstacles.shape
     start = _random_cell(u[: h * w], ~obstacles)
     heading = jnp.minimum((u[-1] * NUM_HEADINGS).astype(jnp.int32), NUM_HEADINGS - 1)
-    cell_dist = bfs_distances(obstacles, start, heading).min(axis=0)
+    cell_dist = bfs_cell_distances(obstacles, start, heading)
     rows, cols = jnp.mgrid[:h, :w]
     euclid = jnp.sqrt(((rows - start[0]) ** 2 + (cols - start[1]) ** 2).astype(jnp.float32))
     candidates = (cell_dist < _INF) & (euclid >= min_dist) & (euclid > 0)
@@ -220,7 +229,7 @@ class GridWorld:
         self._offsets, self._occluders, self._depth = _sensor_tables(view_size)
         self._generate_bank_jit = jax.jit(self._generate_bank)
         self._optimal_steps_jit = jax.jit(
-            jax.vmap(lambda o, s, g, h: bfs_distances(o, s, h).min(0)[g[0], g[1]])
+            jax.vmap(lambda o, s, g, h: bfs_cell_distances(o, s, h)[g[0], g[1]])
         )
 
     # ----- parameters -----------------------------------------------------------------------------------
