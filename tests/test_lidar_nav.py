@@ -280,6 +280,30 @@ def test_contact_detection_matches_analytic_geometry(kit):
         assert -0.26 * dt - 1e-3 <= gap - env.robot_radius <= 1e-3, (i, gap)
 
 
+def test_a_mover_running_into_the_robot_is_a_collision(kit):
+    env = kit["env"]
+    params = env.make_params(lidar_noise=0.0)
+    s = scene(env, base_state(kit, params), (0.0, 0.0, 0.0), (-1.5, 1.5))
+    # mover_0 on the segment x in [0, 1] (y = 0), phase 0.25: starts at x = 1.0 heading for the robot at 0.1 m/s
+    s = s.replace(
+        mover_center=s.mover_center.at[0].set(jnp.array([0.5, 0.0])),
+        mover_half=s.mover_half.at[0].set(jnp.array([0.5, 0.0])),
+        mover_phase=s.mover_phase.at[0].set(0.25),
+        mocap_pos=s.mocap_pos.at[env.n_static, :2].set(jnp.array([1.0, 0.0])),
+    )
+    for t in range(10):
+        obs, s, reward, terminated, truncated, info = kit["step"](
+            jax.random.key(t), s, jnp.int32(STRAIGHT), params
+        )
+        if bool(terminated):
+            break
+    # gap 1.0 - 0.21 - 0.12 closes at 0.15 + 0.1 m/s: first touch at 2.68 s, inside the 6th step
+    assert bool(info["collision"]) and t == 5 and float(reward) == -10.0
+    x = float(info["final_obs"]["vector"][5]) * ARENA_HALF
+    mover_x = 1.0 - 0.1 * 3.0  # at the end of step 6 (the movers keep moving after the robot stops)
+    assert mover_x - x <= 0.33 + 1e-3
+
+
 def test_goal_and_shaped_and_sparse_rewards_in_one_vmapped_program(kit):
     env = kit["env"]
     shaped = env.make_params(lidar_noise=0.0, n_obstacles=0)
