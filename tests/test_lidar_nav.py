@@ -9,6 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from envs.lidar_nav import ARENA_HALF, PARK_XY, LidarNav
 
@@ -26,6 +28,7 @@ def kit():
         "step": jax.jit(env.step),
         "observe": jax.jit(env.observe),
     }
+    k["base"] = base_state(k, env.make_params())
     return k
 
 
@@ -207,6 +210,23 @@ def test_lidar_matches_analytic_wall_capsule_and_box(kit):
     np.testing.assert_allclose(v[0], scan[0] / 3.5, atol=1e-6)
     np.testing.assert_allclose(v[1], min(scan[1], scan[2]) / 3.5, atol=1e-6)
     np.testing.assert_allclose(v[5:10], [x / 2, y / 2, th / np.pi, (-1.5 - x) / 4, (1.5 - y) / 4], atol=1e-6)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    x=st.floats(-1.7, 1.7),
+    y=st.floats(-1.7, 1.7),
+    theta=st.floats(-np.pi, np.pi),
+)
+def test_empty_arena_scan_is_the_analytic_wall_distance_anywhere(kit, x, y, theta):
+    env = kit["env"]
+    params = env.make_params(lidar_noise=0.0, range_max=3.5)
+    s = scene(env, kit["base"], (x, y, theta), (0.0, 0.0))
+    obs = kit["observe"](jax.random.key(0), s, params)
+    expected = np.minimum([wall_distance(x, y, a + theta) for a in env.beam_angles], 3.5)
+    np.testing.assert_allclose(np.asarray(obs["scan"]), expected, atol=0.01)
+    sectors = np.where(env.sector_mask, expected[None, :], np.inf).min(axis=1) / 3.5
+    np.testing.assert_allclose(np.asarray(obs["vector"][:5]), sectors, atol=0.01 / 3.5)
 
 
 def test_lidar_noise_is_gaussian_with_requested_sigma(kit):
