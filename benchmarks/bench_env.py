@@ -105,6 +105,20 @@ def time_bank(env, params, repeats, key):
     }
 
 
+def bank_stats(env, densities, key) -> list[dict]:
+    """Fallback fraction and mean optimal_steps of generated banks, per obstacle density (fresh / fixed map)."""
+    rows = []
+    for density in densities:
+        row = {"density": density}
+        for fixed in (False, True):
+            bank = jax.device_get(env.make_params(key, obstacle_density=density, fixed_map=fixed).bank)
+            tag = "fixed" if fixed else "fresh"
+            row[f"fallback_{tag}"] = float(bank.fallback.mean())
+            row[f"optimal_steps_{tag}"] = float(bank.optimal_steps.mean())
+        rows.append(row)
+    return rows
+
+
 def commit() -> str:
     try:
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -124,6 +138,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--size", type=int, default=20, help="grid side (grid env)")
     ap.add_argument("--bank-size", type=int, default=1024, help="bank entries (grid env)")
+    ap.add_argument(
+        "--densities", default="", help="grid: also tabulate bank fallback / optimal_steps at these densities"
+    )
     ap.add_argument("--no-reset-variant", action="store_true", help="skip the step_env (no auto-reset) runs")
     ap.add_argument("--out", default="results/bench_env")
     args = ap.parse_args(argv)
@@ -166,6 +183,9 @@ def main(argv=None) -> dict:
     }
     if args.env == "grid":
         result["bank"] = time_bank(env, params, args.repeats, jax.random.fold_in(key, 1))
+        if args.densities:
+            densities = [float(d) for d in args.densities.split(",")]
+            result["bank_stats"] = bank_stats(env, densities, jax.random.key(42))
     write(result, args.out)
     return result
 
@@ -201,6 +221,20 @@ def write(result: dict, out: str) -> None:
             f"Bank generation (`refresh_bank`, {b['bank_size']} entries): median {b['median_s']:.2f} s, first call "
             f"(compile) {b['first_call_s']:.1f} s, fallback fraction {b['fallback_fraction']:.3f}.",
         ]
+    if "bank_stats" in result:
+        lines += [
+            "",
+            f"Banks of {result['bank']['bank_size']} entries, seed 42, default min_goal_distance:",
+            "",
+            "| density | fallback (fresh maps) | mean optimal_steps (fresh) | fallback (fixed map) | "
+            "mean optimal_steps (fixed) |",
+            "|---:|---:|---:|---:|---:|",
+        ]
+        for r in result["bank_stats"]:
+            lines.append(
+                f"| {r['density']} | {r['fallback_fresh']:.3f} | {r['optimal_steps_fresh']:.1f} | "
+                f"{r['fallback_fixed']:.3f} | {r['optimal_steps_fixed']:.1f} |"
+            )
     with open(stem + ".md", "w") as f:
         f.write("\n".join(lines) + "\n")
 
