@@ -53,17 +53,19 @@ def fake_td(key: jax.Array, transitions, batch: int) -> jax.Array:
     return jax.random.exponential(key, (batch,)) * 0.5 + 1e-3 * transitions["reward"]
 
 
-def timed(fn, carry, key, repeats: int) -> tuple[tuple[float, float], object]:
-    """(median, min) seconds of fn(carry, key) over `repeats` runs after one compile/warm-up run."""
+def timed(fn, carry, key, repeats: int) -> tuple[tuple[float, float, float], object]:
+    """(median wall, min wall, min process CPU) seconds of fn(carry, key) over `repeats` runs after one
+    compile/warm-up run. CPU time (all threads of this process) is robust to other load on the machine."""
     carry, out = fn(carry, key)
     jax.block_until_ready(out)
-    times = []
+    wall, cpu = [], []
     for r in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         carry, out = fn(carry, jax.random.fold_in(key, r))
         jax.block_until_ready((carry, out))
-        times.append(time.perf_counter() - t0)
-    return (float(np.median(times)), float(np.min(times))), carry
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return (float(np.median(wall)), float(np.min(wall)), float(np.min(cpu))), carry
 
 
 # ---------------------------------------------------------------- ours
@@ -192,9 +194,20 @@ def main() -> None:
     B, T = args.batch, args.iters
 
     def record(capacity, name, seconds, note=""):
-        us, us_min = (x / T * 1e6 for x in seconds)
-        rows.append({"capacity": capacity, "buffer": name, "us_per_iter": us, "us_min": us_min, "note": note})
-        print(f"C={capacity:>9} {name:<34} {us:10.1f} (min {us_min:.1f}) us/iter {note}", flush=True)
+        us, us_min, cpu_us = (x / T * 1e6 for x in seconds)
+        rows.append(
+            {
+                "capacity": capacity,
+                "buffer": name,
+                "us_per_iter": us,
+                "us_min": us_min,
+                "cpu_us": cpu_us,
+                "note": note,
+            }
+        )
+        print(
+            f"C={capacity:>9} {name:<34} {us:9.1f} (min {us_min:.1f}, cpu {cpu_us:.1f}) us {note}", flush=True
+        )
 
     for capacity in (int(c) for c in args.capacities.split(",")):
         run = jax.jit(uniform_runner(B, T), donate_argnums=0)
@@ -250,14 +263,14 @@ def main() -> None:
     (out_dir / "bench_replay.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     lines = [f"- {k}: `{v}`" for k, v in meta.items()] + [
         "",
-        "| capacity | buffer | us / iter | ratio to uniform | note |",
+        "| capacity | buffer | wall us/iter (median) | wall min | CPU us/iter (min) | CPU / uniform | note |",
+        "|---:|---|---:|---:|---:|---:|---|",
     ]
-    lines.append("|---:|---|---:|---:|---:|---|")
-    base = {r["capacity"]: r["us_per_iter"] for r in rows if r["buffer"] == "uniform ring buffer"}
+    base = {r["capacity"]: r["cpu_us"] for r in rows if r["buffer"] == "uniform ring buffer"}
     for r in rows:
-        ratio = r["us_per_iter"] / base[r["capacity"]]
         lines.append(
-            f"| {r['capacity']:,} | {r['buffer']} | {r['us_per_iter']:.1f} | {ratio:.2f} | {r['note']} |"
+            f"| {r['capacity']:,} | {r['buffer']} | {r['us_per_iter']:.1f} | {r['us_min']:.1f} "
+            f"| {r['cpu_us']:.1f} | {r['cpu_us'] / base[r['capacity']]:.2f} | {r['note']} |"
         )
     (out_dir / "bench_replay.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -170,21 +170,24 @@ def _alpha_power(p: jax.Array, alpha: jax.Array) -> jax.Array:
     return jnp.maximum(p**alpha, jnp.finfo(jnp.float32).tiny)
 
 
-def _refresh_blocks(state: ReplayState, blocks: jax.Array) -> ReplayState:
-    """Recomputes per-tier mass and count of the given blocks from their leaves (duplicates are harmless).
+def _refresh_blocks(state: ReplayState, tiers: jax.Array, blocks: jax.Array) -> ReplayState:
+    """Recomputes mass and count of the (tier, block) rows listed from their leaves (duplicates harmless).
 
-    When at least n_blocks blocks are touched (a static fact of the shapes) all blocks are recomputed
-    instead, which costs 3 C rather than 3 n sqrt(C) and keeps a big `add` within memory.
+    A write changes at most two rows per slot (its old and its new tier), so callers list those. When at
+    least n_blocks rows are listed (a static fact of the shapes) every row is recomputed instead, which
+    costs 3 C rather than m sqrt(C) and keeps a big `add` within memory.
     """
-    whole = blocks.shape[0] >= state.pa.shape[1]
-    rows = state.pa if whole else state.pa[:, blocks]  # [3, n, bs]
-    mass = jnp.sum(rows, axis=-1)
-    cnt = jnp.sum(rows > 0, axis=-1, dtype=jnp.int32)
-    if whole:
-        return state.replace(block_mass=mass, block_count=cnt)
+    _, n_blocks, bs = state.pa.shape
+    if blocks.shape[0] >= n_blocks:
+        return state.replace(
+            block_mass=jnp.sum(state.pa, axis=-1), block_count=jnp.sum(state.pa > 0, axis=-1, dtype=jnp.int32)
+        )
+    r = tiers * n_blocks + blocks
+    rows = jnp.take(state.pa.reshape(NUM_TIERS * n_blocks, bs), r, axis=0)  # [m, bs]
+    mass = state.block_mass.reshape(-1).at[r].set(jnp.sum(rows, axis=-1))
+    cnt = state.block_count.reshape(-1).at[r].set(jnp.sum(rows > 0, axis=-1, dtype=jnp.int32))
     return state.replace(
-        block_mass=state.block_mass.at[:, blocks].set(mass),
-        block_count=state.block_count.at[:, blocks].set(cnt),
+        block_mass=mass.reshape(NUM_TIERS, n_blocks), block_count=cnt.reshape(NUM_TIERS, n_blocks)
     )
 
 
@@ -217,16 +220,12 @@ def add(state: ReplayState, transitions: Any, td_errors: jax.Array, params: Repl
     idx = (state.insert_pos + skipped + jnp.arange(n, dtype=jnp.int32)) % cap
     storage = jax.tree.map(lambda buf, x: buf.at[idx].set(x.astype(buf.dtype)), state.storage, transitions)
     bs = state.priority.shape[1]
+    b, s = idx // bs, idx % bs
+    old_tier = jnp.argmax(state.pa[:, b, s] > 0, axis=0).astype(jnp.int32)  # of the overwritten slot
+    new_tier = tier_of(td_errors, params)
     p0 = jnp.broadcast_to(state.max_priority, (n,))
-    state = _set_slots(
-        state.replace(storage=storage),
-        idx // bs,
-        idx % bs,
-        p0,
-        _alpha_power(p0, params.alpha),
-        tier_of(td_errors, params),
-    )
-    state = _refresh_blocks(state, idx // bs)
+    state = _set_slots(state.replace(storage=storage), b, s, p0, _alpha_power(p0, params.alpha), new_tier)
+    state = _refresh_blocks(state, jnp.concatenate([old_tier, new_tier]), jnp.concatenate([b, b]))
     return state.replace(
         insert_pos=(state.insert_pos + skipped + n) % cap,
         count=jnp.minimum(state.count + skipped + n, cap),
@@ -284,7 +283,7 @@ def update_priorities(
         max_priority=jnp.maximum(state.max_priority, jnp.max(jnp.where(writes, p, 0.0))),
         tier_mean_td=tier_mean,
     )
-    return _refresh_blocks(state, b)
+    return _refresh_blocks(state, jnp.concatenate([cur_tier, new_tier]), jnp.concatenate([b, b]))
 
 
 def tier_sizes(state: ReplayState) -> jax.Array:
@@ -437,7 +436,8 @@ def sample(
     bm = state.block_mass.reshape(NUM_TIERS, n_blocks // k, k)  # [3, groups, k]
     group = _choose(jnp.sum(bm, axis=-1)[tiers], u[1], search_method)
     blocks = group * k + _choose(bm[tiers, group], u[2], search_method)
-    rows = state.pa[tiers, blocks].reshape(batch_size, k, k)  # [B, k, k], zero outside the tier
+    rows = jnp.take(state.pa.reshape(NUM_TIERS * n_blocks, bs), tiers * n_blocks + blocks, axis=0)
+    rows = rows.reshape(batch_size, k, k)  # zero outside the draw's tier
     sub = _choose(jnp.sum(rows, axis=-1), u[3], search_method)
     leaves = jnp.take_along_axis(rows, sub[:, None, None], axis=1)[:, 0]  # [B, k]
     pos = _choose(leaves, u[4], search_method)

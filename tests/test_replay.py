@@ -402,7 +402,9 @@ def sample_then_update(state, params, key):
 
 def test_jit_equals_no_jit():
     rp = replay.PRESETS["ss_per"].replace(beta=jnp.float32(0.7))
-    state = uneven_state(rp)
+    td = jnp.asarray([0.9, 0.1, 0.3, 1.2, 0.05, 0.4, 0.7, 0.15, 0.25, 2.0], jnp.float32)
+    state = replay.init(EXAMPLE, 16, fanout=2)  # small: op-by-op execution compiles every primitive
+    state = update(add(state, batch_of(jnp.arange(10)), td, rp), jnp.arange(10), td[::-1], rp)
     key = jax.random.key(11)
     jitted = jax.jit(sample_then_update)(state, rp, key)
     with jax.disable_jit():
