@@ -371,7 +371,9 @@ class GridWorld:
         _, i, (obstacles, start, goal, heading, opt, ok) = jax.lax.while_loop(
             lambda c: ~c[2][-1] & (c[1] <= a), body, (key, jnp.int32(0), init)
         )
-        entry = Bank(pack_rows(obstacles), start, goal, heading, opt, fallback=i > a, width=s)
+        # A fixed-map entry on a shared map that is itself a fallback (empty) map is a fallback entry too.
+        fell_back = (i > a) | (jnp.asarray(fixed) & shared.fallback)
+        entry = Bank(pack_rows(obstacles), start, goal, heading, opt, fallback=fell_back, width=s)
         fallback = shared.replace(fallback=jnp.array(True))
         return jax.tree.map(lambda x, y: jnp.where(ok, x, y), entry, fallback)
 

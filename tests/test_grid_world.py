@@ -141,6 +141,11 @@ def test_dense_maps_use_documented_fallback(env):
     assert (b.obstacles[~b.fallback].sum(axis=(1, 2)) == round(0.7 * SIZE * SIZE)).all()
     for i in range(b.start.shape[0]):
         assert python_bfs(b.obstacles[i], b.start[i], int(b.heading[i]), b.goal[i]) == b.optimal_steps[i]
+    # Fixed map: if the shared map had to fall back to an empty map, every entry says so.
+    bf = jax.device_get(env.make_params(jax.random.key(3), obstacle_density=0.7, fixed_map=True).bank)
+    assert (bf.obstacles == bf.obstacles[:1]).all()
+    assert (bf.obstacles[~bf.fallback].sum(axis=(1, 2)) == round(0.7 * SIZE * SIZE)).all()
+    assert bf.fallback.all() == (bf.obstacles[0].sum() == 0)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
