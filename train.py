@@ -170,10 +170,10 @@ def make_env(args):
     else:
         from envs.lidar_nav import LidarNav
 
-        env = LidarNav(scenario=args.scenario)
+        env = LidarNav()
 
         def params_for(mode):
-            return env.make_params(reward_mode=mode, max_steps=args.max_steps)
+            return env.make_params(reward_mode=mode, scenario=args.scenario, max_steps=args.max_steps)
 
     return env, params_for
 

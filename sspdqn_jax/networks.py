@@ -11,6 +11,29 @@ import flax.linen as nn
 import jax.numpy as jnp
 
 
+class Conv3x3(nn.Module):
+    """A VALID, stride-1 convolution computed as im2col + one matmul: the same function as `nn.Conv` (same
+    parameter shapes and initialisation), but XLA:CPU runs the gradient of `lax.conv` about 10x slower inside
+    `lax.scan` than outside it (measured: 52 ms vs 4.7 ms per batch-64 step of this CNN on 2 cores), and the
+    trainer lives inside `lax.scan`. On the GPU both forms are small matmuls.
+    """
+
+    features: int
+    kernel_size: tuple[int, int] = (3, 3)
+
+    @nn.compact
+    def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
+        kh, kw = self.kernel_size
+        c = x.shape[-1]
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (kh, kw, c, self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        h, w = x.shape[-3] - kh + 1, x.shape[-2] - kw + 1
+        if h < 1 or w < 1:
+            raise ValueError(f"image {x.shape[-3:-1]} is smaller than the {kh}x{kw} kernel")
+        cols = jnp.concatenate([x[..., i : i + h, j : j + w, :] for i in range(kh) for j in range(kw)], axis=-1)
+        return cols @ kernel.reshape(kh * kw * c, self.features) + bias
+
+
 class CNNQNetwork(nn.Module):
     """Grid World Q-network: conv 32 3x3 s1 ReLU, conv 64 3x3 s1 ReLU, flatten, concat the vector part of the
     state (pose and goal displacement), FC 256 ReLU, FC 128 ReLU, linear Q head.
@@ -22,13 +45,12 @@ class CNNQNetwork(nn.Module):
     num_actions: int
     conv_features: Sequence[int] = (32, 64)
     hidden: Sequence[int] = (256, 128)
-    padding: str = "VALID"
 
     @nn.compact
     def __call__(self, obs: Mapping[str, jnp.ndarray]) -> jnp.ndarray:
         x = obs["image"].astype(jnp.float32)
         for f in self.conv_features:
-            x = nn.relu(nn.Conv(f, (3, 3), strides=(1, 1), padding=self.padding)(x))
+            x = nn.relu(Conv3x3(f)(x))
         x = x.reshape(x.shape[:-3] + (-1,))
         x = jnp.concatenate([x, obs["vector"].astype(jnp.float32)], axis=-1)
         for h in self.hidden:

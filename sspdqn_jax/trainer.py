@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from sspdqn_jax import losses, replay
+from sspdqn_jax import losses, replay, replay_uniform
 from sspdqn_jax.networks import make_network
 
 
@@ -52,6 +52,9 @@ class TrainConfig:
     """IS exponent annealed linearly in the episode index from beta_start to beta_end (Table 2)."""
     refresh_bank: bool = True
     """Regenerate the env's map bank (if it has one) at the start of every chunk."""
+    replay_impl: str = "stratified"
+    """"stratified" (replay.py: every variant) or "uniform" (replay_uniform.py: a plain uniform buffer, the
+    baseline for measuring what stratification and prioritization cost; only the dqn preset is meaningful)."""
 
     def __post_init__(self):
         _check_int("n_episodes", self.n_episodes, 1)
@@ -74,6 +77,8 @@ class TrainConfig:
             raise ValueError(f"eps_end={self.eps_end} must be <= eps_start={self.eps_start}")
         if self.eps_decay == 0.0:
             raise ValueError("eps_decay must be in (0, 1]")
+        if self.replay_impl not in ("stratified", "uniform"):
+            raise ValueError(f"replay_impl={self.replay_impl!r} must be 'stratified' or 'uniform'")
 
 
 def _check_int(name: str, v: Any, lo: int, lo_name: str | None = None) -> None:
@@ -173,7 +178,7 @@ class AgentState:
     params: Any
     target_params: Any
     opt_state: Any
-    buffer: replay.ReplayState
+    buffer: Any  # replay.ReplayState (or replay_uniform.UniformState)
     env_params: Any
     env_state: Any  # batched over n_envs
     obs: Any  # batched over n_envs
@@ -232,6 +237,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         terminated=jnp.zeros((), bool),
     )
     has_bank = hasattr(env, "refresh_bank")
+    rb = replay_uniform if config.replay_impl == "uniform" else replay
     env_reset = jax.vmap(env.reset, in_axes=(0, None))
     env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     q_apply = network.apply
@@ -249,7 +255,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
             params=params,
             target_params=params,
             opt_state=opt_state,
-            buffer=replay.init(example_transition, config.buffer_capacity),
+            buffer=rb.init(example_transition, config.buffer_capacity),
             env_params=env_params,
             env_state=env_state,
             obs=obs,
@@ -286,11 +292,11 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
 
     def learn(s: AgentState, hp: HParams, key, can_learn):
         rp = hp.replay.replace(beta=beta_at(s.episode, config))
-        smp = replay.sample(key, s.buffer, batch, rp)
+        smp = rb.sample(key, s.buffer, batch, rp)
         (loss, (td, q)), grads = grad_fn(s.params, s.target_params, smp.transitions, smp.weights, hp)
         updates, opt_state = optimizer.update(grads, s.opt_state, s.params)
         params = optax.apply_updates(s.params, updates)
-        buffer = replay.update_priorities(s.buffer, smp.indices, td, rp)
+        buffer = rb.update_priorities(s.buffer, smp.indices, td, rp, tiers=smp.tiers)
         finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(q))
         ok = can_learn & finite
         n_updates = s.n_updates + ok.astype(jnp.int32)
@@ -323,10 +329,10 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         tr = Transition(s.obs, action, reward.astype(jnp.float32), next_obs, terminated)
         # 3-4. tier the new transitions by their TD error at insertion (Table 1 steps 2-3)
         td_new = td_errors(q, tr, q_apply(s.params, next_obs), q_apply(s.target_params, next_obs), hp)
-        buffer = replay.add(s.buffer, tr, td_new, hp.replay)
+        buffer = rb.add(s.buffer, tr, td_new, hp.replay)
         s = s.replace(buffer=buffer, key=key)
         # 5-10. sample, update, priorities, target sync
-        can_learn = active & (jnp.sum(replay.tier_sizes(buffer)) >= config.learning_starts)
+        can_learn = active & (jnp.sum(rb.tier_sizes(buffer)) >= config.learning_starts)
         loss_sum = jnp.float32(0.0)
         bad = ~jnp.all(jnp.isfinite(q)) & active
         for k in jax.random.split(k_learn, config.updates_per_step):
@@ -342,8 +348,8 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         rank = jnp.cumsum(record.astype(jnp.int32)) - 1
         idx = jnp.where(record, s.episode + rank, config.n_episodes)  # out of range -> dropped
         m = s.metrics
-        tsz = replay.tier_sizes(s.buffer)
-        rho = replay.tier_ratios(s.buffer, hp.replay)
+        tsz = rb.tier_sizes(s.buffer)
+        rho = rb.tier_ratios(s.buffer, hp.replay)
         beta = beta_at(s.episode, config)
         put = lambda arr, val: arr.at[idx].set(val, mode="drop")
         metrics = m.replace(

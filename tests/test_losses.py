@@ -50,3 +50,16 @@ def test_target_carries_no_gradient():
 def test_shape_asserts():
     with pytest.raises(AssertionError):
         losses.double_q_target(jnp.ones(2), jnp.float32(0.9), jnp.ones(3), jnp.ones(3))
+
+
+def test_conv3x3_equals_lax_conv():
+    import flax.linen as nn
+
+    from sspdqn_jax.networks import Conv3x3
+
+    x = jax.random.normal(jax.random.key(0), (4, 7, 7, 2))
+    ours = Conv3x3(8)
+    p = ours.init(jax.random.key(1), x)
+    ref = nn.Conv(8, (3, 3), padding="VALID")
+    np.testing.assert_allclose(ours.apply(p, x), ref.apply(p, x), rtol=1e-5, atol=1e-5)
+    assert ours.apply(p, x).shape == (4, 5, 5, 8)

@@ -1,0 +1,173 @@
+"""Trainer throughput: agent-steps/s of the fused train step for N vmapped agents, the SS-PER step's cost
+relative to a plain-uniform DQN step, decision latency, and (--table3) the wall-clock of Table 3's grid.
+
+    python benchmarks/bench_train.py --agents 1,20,200 --steps 1000 --out DIR
+    python benchmarks/bench_train.py --table3 --out DIR          # 4 variants x 5 seeds x 1,000 episodes
+
+Every timing is the median of --repeats timed chunks after a warm-up chunk (compilation and buffer fill
+excluded); learning is on from the first timed step. Writes DIR/bench_train.{md,json}.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from sspdqn_jax import replay, trainer  # noqa: E402
+from sspdqn_jax.evaluate import decision_latency_ms  # noqa: E402
+
+VARIANTS = ("ss_per", "per", "ss", "dqn")
+
+
+def make_env(name: str, grid_size: int):
+    if name == "grid":
+        from envs.grid_world import GridWorld
+
+        env = GridWorld(size=grid_size)
+        return env, lambda mode: env.make_params(reward_mode=mode, obstacle_density=0.2, max_steps=500)
+    from envs.lidar_nav import LidarNav
+
+    env = LidarNav()
+    return env, lambda mode: env.make_params(reward_mode=mode, scenario="static", max_steps=500)
+
+
+def time_chunks(env, params_for, n_agents, steps, repeats, variants, impl="stratified"):
+    cfg = trainer.TrainConfig(
+        n_episodes=10**6, learning_starts=64, chunk_steps=steps, refresh_bank=False, replay_impl=impl
+    )
+    tr = trainer.make_train(env, cfg, params_for("shaped"))
+    hps = trainer.stack(
+        [
+            trainer.make_hparams(replay.PRESETS[variants[i % len(variants)]], params_for("shaped"))
+            for i in range(n_agents)
+        ]
+    )
+    keys = jax.random.split(jax.random.key(0), n_agents)
+    t0 = time.perf_counter()
+    state = jax.jit(jax.vmap(tr.init))(hps, keys)
+    chunk = jax.jit(jax.vmap(tr.run_chunk), donate_argnums=0)
+    state = chunk(state, hps)  # compile + warm-up (fills the buffer past learning_starts)
+    jax.block_until_ready(state)
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        state = chunk(state, hps)
+        jax.block_until_ready(state)
+        times.append(time.perf_counter() - t)
+    med = statistics.median(times)
+    assert int(state.n_updates.min()) > 0
+    return (
+        dict(
+            agents=n_agents,
+            impl=impl,
+            variants=",".join(variants),
+            steps=steps,
+            median_s=med,
+            agent_steps_per_s=n_agents * steps / med,
+            us_per_step=med / steps * 1e6,
+            spread=(max(times) - min(times)) / med if len(times) > 1 else 0.0,
+            first_chunk_s=compile_s,
+        ),
+        tr,
+        state,
+    )
+
+
+def table3(env, params_for, episodes):
+    cfg = trainer.TrainConfig(n_episodes=episodes, chunk_steps=2000)
+    tr = trainer.make_train(env, cfg, params_for("shaped"))
+    paper = {"dqn": "sparse", "per": "sparse", "ss": "sparse", "ss_per": "shaped"}
+    labels = [(v, s) for v in VARIANTS for s in range(5)]
+    hps = trainer.stack([trainer.make_hparams(replay.PRESETS[v], params_for(paper[v])) for v, _ in labels])
+    keys = jnp.stack([jax.random.key(s) for _, s in labels])
+    t = time.perf_counter()
+    state = jax.jit(jax.vmap(tr.train))(hps, keys)
+    jax.block_until_ready(state)
+    wall = time.perf_counter() - t
+    return dict(
+        agents=len(labels),
+        episodes=episodes,
+        wall_clock_s_including_compile=wall,
+        max_env_steps=int(state.step.max()),
+        all_done=bool((state.episode >= episodes).all()),
+    )
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", choices=["grid", "lidar"], default="grid")
+    p.add_argument("--grid-size", type=int, default=20)
+    p.add_argument("--agents", default="1,20,200", help="comma list of vmapped agent counts")
+    p.add_argument("--steps", type=int, default=500, help="env steps per timed chunk")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--ratio-agents", type=int, default=20, help="agents for the SS-PER vs uniform-DQN ratio")
+    p.add_argument("--table3", action="store_true", help="also time Table 3's grid end to end")
+    p.add_argument("--table3-episodes", type=int, default=1000)
+    p.add_argument("--out", default="benchmarks/out")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env, params_for = make_env(args.env, args.grid_size)
+    dev = jax.devices()[0]
+    meta = dict(
+        device=f"{dev.platform}: {getattr(dev, 'device_kind', '?')}",
+        jax=jax.__version__,
+        date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        commit=os.popen("git rev-parse --short HEAD 2>/dev/null").read().strip() or "unknown",
+        env=args.env,
+    )
+    rows = []
+    for n in [int(x) for x in args.agents.split(",")]:
+        r, tr, state = time_chunks(env, params_for, n, args.steps, args.repeats, VARIANTS)
+        rows.append(r)
+        print(json.dumps(r), flush=True)
+    # The SS-PER step against the plainest DQN step (uniform ring buffer), same agent count.
+    ss, tr, state = time_chunks(env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",))
+    dq, _, _ = time_chunks(env, params_for, args.ratio_agents, args.steps, args.repeats, ("dqn",), "uniform")
+    ratio = dict(agents=args.ratio_agents, ss_per_us=ss["us_per_step"], uniform_dqn_us=dq["us_per_step"],
+                 ratio=ss["us_per_step"] / dq["us_per_step"])  # fmt: skip
+    print(json.dumps(ratio), flush=True)
+    obs0, _ = env.reset(jax.random.key(0), params_for("shaped"))
+    params0 = jax.tree.map(lambda x: x[0], state.params)
+    latency = decision_latency_ms(tr.network, params0, obs0, n=1000)
+    t3 = table3(env, params_for, args.table3_episodes) if args.table3 else None
+    result = dict(
+        meta=meta, throughput=rows, ss_per_vs_uniform_dqn=ratio, decision_latency_ms=latency, table3=t3
+    )
+    (out / "bench_train.json").write_text(json.dumps(result, indent=1))
+    lines = [
+        f"# bench_train ({meta['env']}) on {meta['device']}, jax {meta['jax']}, {meta['date']}, commit {meta['commit']}",
+        "",
+        "| agents | steps/chunk | median chunk (s) | agent-steps/s | us / step | spread | first chunk incl. compile (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['agents']} | {r['steps']} | {r['median_s']:.3f} | {r['agent_steps_per_s']:.0f} | "
+            f"{r['us_per_step']:.0f} | {r['spread']:.2f} | {r['first_chunk_s']:.1f} |"
+        )
+    lines += [
+        "",
+        f"SS-PER train step vs uniform-buffer DQN step ({ratio['agents']} agents): {ratio['ss_per_us']:.0f} us vs "
+        f"{ratio['uniform_dqn_us']:.0f} us per step = **{ratio['ratio']:.2f}x**",
+        "",
+        f"Decision latency (jitted greedy action, batch 1, dispatch included): **{latency:.3f} ms**",
+    ]
+    if t3:
+        lines += ["", f"Table 3 grid ({t3['agents']} agents x {t3['episodes']} episodes), compile included: "
+                  f"**{t3['wall_clock_s_including_compile']:.1f} s** ({t3['max_env_steps']} steps, all done: {t3['all_done']})"]  # fmt: skip
+    (out / "bench_train.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
