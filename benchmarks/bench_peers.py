@@ -98,6 +98,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument(
         "--presets", default="dqn", help=f"comma-separated replay presets of ours {tuple(replay.PRESETS)}"
     )
+    ap.add_argument(
+        "--replay-impl",
+        default="stratified",
+        help="ours: comma-separated TrainConfig.replay_impl values to run (stratified: the library's buffer for "
+        "every variant; uniform: the plain buffer, meaningful with the dqn preset only)",
+    )
     ap.add_argument("--size", type=int, default=20, help="grid side")
     ap.add_argument("--density", type=float, default=0.2, help="obstacle density")
     ap.add_argument("--max-steps", type=int, default=500, help="episode horizon")
@@ -162,6 +168,11 @@ def validate(args: argparse.Namespace) -> None:
     bad = [p for p in args.preset_names if p not in replay.PRESETS]
     if not args.preset_names or bad:
         raise ValueError(f"--presets must be a comma-separated subset of {tuple(replay.PRESETS)}, got {bad}")
+    args.replay_impls = [r.strip() for r in str(args.replay_impl).split(",") if r.strip()]
+    if not args.replay_impls or any(r not in ("stratified", "uniform") for r in args.replay_impls):
+        raise ValueError(f"--replay-impl must be a subset of (stratified, uniform), got {args.replay_impl!r}")
+    if "uniform" in args.replay_impls and args.preset_names != ["dqn"]:
+        raise ValueError("--replay-impl uniform is meaningful with --presets dqn only")
     for name, lo in (("chunk_steps", 1), ("eval_episodes", 1), ("eval_agents", 1), ("bank_size", 1)):
         if getattr(args, name) < lo:
             raise ValueError(f"--{name.replace('_', '-')} must be an int >= {lo}, got {getattr(args, name)}")
@@ -198,7 +209,7 @@ def env_kwargs(args) -> dict:
     return dict(obstacle_density=args.density, max_steps=args.max_steps, reward_mode=args.reward_mode)
 
 
-def train_config(args, n_episodes: int) -> trainer.TrainConfig:
+def train_config(args, n_episodes: int, replay_impl: str = "stratified") -> trainer.TrainConfig:
     return trainer.TrainConfig(
         n_episodes=n_episodes,
         batch_size=64,
@@ -207,6 +218,7 @@ def train_config(args, n_episodes: int) -> trainer.TrainConfig:
         target_update_every=100,
         chunk_steps=args.chunk_steps,
         refresh_bank=args.refresh_bank,
+        replay_impl=replay_impl,
     )
 
 
@@ -240,11 +252,12 @@ def _nanmean(xs) -> float:
     return float(xs[np.isfinite(xs)].mean()) if np.isfinite(xs).any() else float("nan")
 
 
-def run_ours(env, params, args, preset: str, n_agents: int, eval_key) -> dict:
+def run_ours(
+    env, params, args, preset: str, n_agents: int, eval_key, replay_impl: str = "stratified"
+) -> dict:
     """Train `n_agents` vmapped agents for args.steps_per_agent steps each; time, then evaluate greedily."""
-    config = train_config(
-        args, n_episodes=args.steps_per_agent
-    )  # every episode takes >= 1 step: never exhausted
+    # n_episodes = steps: every episode takes >= 1 step, so no agent runs out of episodes and stops learning.
+    config = train_config(args, n_episodes=args.steps_per_agent, replay_impl=replay_impl)
     tr = trainer.make_train(env, config, params)
     hp = trainer.make_hparams(replay.PRESETS[preset], params, double_q=bool(args.double_q))
     hps = trainer.stack([hp] * n_agents)
@@ -267,7 +280,8 @@ def run_ours(env, params, args, preset: str, n_agents: int, eval_key) -> dict:
     agg = timed_steps / sum(times)
     row = {
         "side": "ours",
-        "preset": preset,
+        "preset": preset if replay_impl == "stratified" else f"{preset} ({replay_impl} buffer)",
+        "replay_impl": replay_impl,
         "agents": n_agents,
         "steps_per_agent": args.steps_per_agent,
         "init_s": init_s,
@@ -606,11 +620,12 @@ def main(argv=None) -> dict:
     params = env.make_params(key=jax.random.key(args.seed), **env_kwargs(args))
     eval_key = jax.random.fold_in(jax.random.key(args.seed), 12345)
     rows = []
-    for preset in args.preset_names:
-        for n in args.agent_counts:
-            row = run_ours(env, params, args, preset, n, eval_key)
-            print(json.dumps({k: v for k, v in row.items() if k != "eval_success_per_agent"}), flush=True)
-            rows.append(row)
+    for impl in args.replay_impls:
+        for preset in args.preset_names:
+            for n in args.agent_counts:
+                row = run_ours(env, params, args, preset, n, eval_key, impl)
+                print(json.dumps({k: v for k, v in row.items() if k != "eval_success_per_agent"}), flush=True)
+                rows.append(row)
     result = {
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "commit": commit(),
@@ -618,7 +633,9 @@ def main(argv=None) -> dict:
         "host": host_info(),
         "loadavg_start": [round(x, 2) for x in load_start],
         "settings": {
-            k: v for k, v in vars(args).items() if k not in ("agents", "presets", "out") and not callable(v)
+            k: v
+            for k, v in vars(args).items()
+            if k not in ("agents", "presets", "replay_impl", "out") and not callable(v)
         },
         "rows": rows,
     }
