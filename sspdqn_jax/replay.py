@@ -174,11 +174,11 @@ def _refresh_blocks(state: ReplayState, tiers: jax.Array, blocks: jax.Array) -> 
     """Recomputes mass and count of the (tier, block) rows listed from their leaves (duplicates harmless).
 
     A write changes at most two rows per slot (its old and its new tier), so callers list those. When at
-    least n_blocks rows are listed (a static fact of the shapes) every row is recomputed instead, which
-    costs 3 C rather than m sqrt(C) and keeps a big `add` within memory.
+    least 3 n_blocks rows are listed (a static fact of the shapes) every row is recomputed instead, which
+    reads fewer leaves then and keeps a big `add` within memory.
     """
     _, n_blocks, bs = state.pa.shape
-    if blocks.shape[0] >= n_blocks:
+    if blocks.shape[0] >= NUM_TIERS * n_blocks:
         return state.replace(
             block_mass=jnp.sum(state.pa, axis=-1), block_count=jnp.sum(state.pa > 0, axis=-1, dtype=jnp.int32)
         )
