@@ -184,6 +184,7 @@ def main() -> None:
     ap.add_argument("--no-flashbax", action="store_true", help="skip the flashbax rows")
     ap.add_argument("--out", default="bench_out", help="output directory")
     args = ap.parse_args()
+    commit = git_commit()  # at start: the code that is imported and timed
 
     example = transition_example(tuple(int(s) for s in args.image.split(",")), args.vector)
     methods = args.methods.split(",")
@@ -255,7 +256,7 @@ def main() -> None:
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "device": device,
         "host": platform.node(),
-        "commit": git_commit(),
+        "commit": commit,
         "batch": B,
         "iters": T,
         "transition": jax.tree.map(lambda x: list(x.shape), example),
