@@ -13,6 +13,7 @@ Design choices (quota rule, eq. (2) fallback, re-tiering, IS options) are argued
 """
 
 import math
+import operator
 from typing import Any
 
 import jax
@@ -413,7 +414,13 @@ def sample(
     `jnp.searchsorted` method ("scan", "scan_unrolled", "sort").
     """
     cap = capacity_of(state)
-    if not isinstance(batch_size, int) or not (1 <= batch_size <= cap):
+    try:
+        batch_size = operator.index(batch_size)  # Python or NumPy int; a traced value fails here
+    except TypeError:
+        raise ValueError(
+            f"batch_size must be a static int in [1, capacity={cap}], got {batch_size!r}"
+        ) from None
+    if not (1 <= batch_size <= cap):
         raise ValueError(f"batch_size must be an int in [1, capacity={cap}], got {batch_size!r}")
     if search_method not in _SEARCH_METHODS:
         raise ValueError(f"search_method must be one of {_SEARCH_METHODS}, got {search_method!r}")

@@ -85,6 +85,8 @@ def test_static_errors():
     state = replay.init(EXAMPLE, 8)
     with pytest.raises(ValueError, match="batch_size"):
         replay.sample(jax.random.key(0), state, 9, replay.PRESETS["ss_per"])
+    with pytest.raises(ValueError, match="batch_size"):
+        replay.sample(jax.random.key(0), state, 2.5, replay.PRESETS["ss_per"])
     with pytest.raises(ValueError, match="search_method"):
         replay.sample(jax.random.key(0), state, 4, replay.PRESETS["ss_per"], search_method="binary")
     with pytest.raises(ValueError, match="stack_params"):
