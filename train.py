@@ -214,13 +214,13 @@ def atomic_write_json(path: Path, obj) -> None:
     os.replace(tmp, path)
 
 
-def atomic_savez(path: Path, **arrays) -> None:
+def atomic_savez(dest: Path, **arrays) -> None:
     import numpy as np
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.stem}.", suffix=".npz")
     with os.fdopen(fd, "wb") as f:
         np.savez(f, **arrays)
-    os.replace(tmp, path)
+    os.replace(tmp, dest)
 
 
 def run(argv=None) -> Path:

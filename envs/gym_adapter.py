@@ -20,6 +20,7 @@ import numpy as np
 
 ENV_CLASSES = {
     "sspdqn/GridWorld-v0": "envs.grid_world:GridWorld",
+    "sspdqn/LidarNav-v0": "envs.lidar_nav:LidarNav",
 }
 
 

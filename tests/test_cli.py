@@ -6,8 +6,8 @@ import pytest
 import train
 
 TINY = [
-    "--grid-size", "5", "--density", "0.1", "--episodes", "6", "--max-steps", "15", "--seeds", "1",
-    "--variants", "dqn,ss_per", "--eval-episodes", "8", "--chunk-steps", "40", "--learning-starts", "64",
+    "--grid-size", "5", "--density", "0.1", "--episodes", "20", "--max-steps", "15", "--seeds", "1",
+    "--variants", "dqn,ss_per", "--eval-episodes", "8", "--chunk-steps", "25", "--learning-starts", "64",
     "--buffer", "256", "--batch-size", "16", "--no-progress",
 ]  # fmt: skip
 
@@ -30,7 +30,7 @@ def test_smoke_run_writes_everything(full_run):
     agents = json.loads((run_dir / "agents.json").read_text())
     assert [(a["variant"], a["reward_mode"]) for a in agents] == [("dqn", "sparse"), ("ss_per", "shaped")]
     m = np.load(run_dir / "metrics.npz")
-    assert m["written"].all() and m["ret"].shape == (2, 6)
+    assert m["written"].all() and m["ret"].shape == (2, 20)
     table = (run_dir / "table.md").read_text()
     assert "SS-PER-DQN (Full)" in table and "w/o Both (DQN)" in table
 

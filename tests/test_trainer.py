@@ -8,7 +8,7 @@ from sspdqn_jax import replay, trainer
 
 ENV = GridWorld(size=5, bank_size=32)
 CFG = trainer.TrainConfig(
-    n_episodes=8, batch_size=16, buffer_capacity=256, learning_starts=32, chunk_steps=60, target_update_every=5
+    n_episodes=40, batch_size=16, buffer_capacity=256, learning_starts=32, chunk_steps=60, target_update_every=5
 )
 
 
