@@ -325,7 +325,9 @@ def measure_ours_episodes(env, params, args, preset: str) -> dict:
     return {
         "preset": preset,
         "episodes": int(state.episode[0]),
+        # The run stops at a chunk boundary: up to chunk_steps steps past the last episode are in wall_s.
         "env_steps": int(state.step[0]),
+        "env_steps_at_last_episode": int(state.metrics.env_steps[0][state.episode[0] - 1]),
         "wall_s": time.perf_counter() - t0,
         "compile_s": compile_s,
     }
@@ -581,8 +583,11 @@ def write(result: dict, out: str) -> None:
         ]
         for name, m in result["episodes_measured"].items():
             extra = f", compile {m['compile_s']:.1f} s apart" if "compile_s" in m else ""
+            at = m.get("env_steps_at_last_episode")
+            over = f", the last one ending at step {at:,} (whole chunks run)" if at is not None else ""
             lines.append(
-                f"- {name}: {m['wall_s']:,.0f} s for {m['episodes']:,} episodes ({m['env_steps']:,} steps){extra}"
+                f"- {name}: {m['wall_s']:,.1f} s for {m['episodes']:,} episodes ({m['env_steps']:,} steps{over})"
+                f"{extra}"
             )
     best = max((r.get("ratio_aggregate") or 0.0) for r in result["rows"])
     lines += [

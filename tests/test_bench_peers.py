@@ -34,6 +34,8 @@ PARAMS = ENV.make_params(max_steps=12)
         (["--learning-starts", "10"], "--learning-starts"),
         (["--density", "0.95"], "--density"),
         (["--sb3-exploration-fraction", "0"], "--sb3-exploration-fraction"),
+        (["--replay-impl", "flat"], "--replay-impl"),
+        (["--replay-impl", "uniform", "--presets", "ss_per"], "--replay-impl"),
     ],
 )
 def test_bad_flags_raise_naming_the_flag(argv, flag):
