@@ -97,6 +97,12 @@ def build_parser() -> argparse.ArgumentParser:
     a("--no-figures", action="store_true", help="skip the figures")
     a("--no-progress", action="store_true", help="no progress bar")
     a(
+        "--checkpoint-seconds",
+        type=float,
+        default=60.0,
+        help="save a checkpoint after a chunk once this many seconds passed since the last (0 = every chunk)",
+    )
+    a(
         "--stop-after-chunks",
         type=int,
         default=None,
@@ -343,7 +349,7 @@ def run(argv=None) -> Path:
         from tqdm import tqdm
 
         bar = tqdm(total=total_eps, unit="ep", desc=f"{n_agents} agents", dynamic_ncols=True)
-    t0 = time.time()
+    t0 = last_ckpt = time.time()
     while n_chunks < max_chunks:
         if args.stop_after_chunks is not None and n_chunks >= args.stop_after_chunks:
             raise SystemExit(
@@ -361,7 +367,9 @@ def run(argv=None) -> Path:
             bar.n = int(episodes.sum())
             bar.set_postfix(success=f"{recent[-50 * n_agents :].mean() if recent.size else 0:.2f}")
             bar.refresh()
-        save_checkpoint(state, n_chunks)
+        if time.time() - last_ckpt >= args.checkpoint_seconds:
+            save_checkpoint(state, n_chunks)
+            last_ckpt = time.time()
         save_metrics(state)
         bad = np.asarray(state.nonfinite)
         if bad.any():

@@ -131,12 +131,13 @@ def moving_average(x: Sequence[float], window: int = 20) -> np.ndarray:
 
 def convergence_episode(
     returns: Sequence[float], window: int = 20, tail: float = 0.1, frac: float = 0.9
-) -> int:
+) -> float:
     """First episode (1-based) from which the `window`-episode moving average stays at or above
     start + frac * (plateau - start) for the rest of training.
 
     plateau = mean of the moving average over the last `tail` fraction of episodes; start = the moving average
-    at episode `window`. With no improvement (plateau <= start) the curve is flat from the start: 1.
+    at episode `window`. A flat curve (plateau == start) has converged at episode 1; a curve that ends below
+    where it started (plateau < start), or whose last episode is still below the level, has not converged: NaN.
     The rule is deterministic and uses only the saved per-episode returns (docs/paper-notes.md).
     """
     ma = moving_average(returns, window)
@@ -146,11 +147,17 @@ def convergence_episode(
     k = max(1, int(round(tail * n)))
     plateau = ma[-k:].mean()
     start = ma[min(window, n) - 1]
-    if plateau <= start:
-        return 1
+    if plateau < start:
+        return float("nan")
+    if plateau == start:
+        return 1.0
     level = start + frac * (plateau - start)
     below = np.nonzero(ma < level)[0]
-    return int(below[-1] + 2) if below.size else 1
+    if not below.size:
+        return 1.0
+    if below[-1] == n - 1:
+        return float("nan")
+    return float(below[-1] + 2)
 
 
 def reward_slope(returns: Sequence[float], start: int, stop: int) -> float:

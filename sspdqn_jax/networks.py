@@ -30,7 +30,9 @@ class Conv3x3(nn.Module):
         h, w = x.shape[-3] - kh + 1, x.shape[-2] - kw + 1
         if h < 1 or w < 1:
             raise ValueError(f"image {x.shape[-3:-1]} is smaller than the {kh}x{kw} kernel")
-        cols = jnp.concatenate([x[..., i : i + h, j : j + w, :] for i in range(kh) for j in range(kw)], axis=-1)
+        cols = jnp.concatenate(
+            [x[..., i : i + h, j : j + w, :] for i in range(kh) for j in range(kw)], axis=-1
+        )
         return cols @ kernel.reshape(kh * kw * c, self.features) + bias
 
 

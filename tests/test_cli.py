@@ -8,7 +8,7 @@ import train
 TINY = [
     "--grid-size", "5", "--density", "0.1", "--episodes", "20", "--max-steps", "15", "--seeds", "1",
     "--variants", "dqn,ss_per", "--eval-episodes", "8", "--chunk-steps", "25", "--learning-starts", "64",
-    "--buffer", "256", "--batch-size", "16", "--no-progress",
+    "--buffer", "256", "--batch-size", "16", "--no-progress", "--checkpoint-seconds", "0",
 ]  # fmt: skip
 
 

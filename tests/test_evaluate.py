@@ -17,6 +17,8 @@ def test_convergence_episode_step_curve():
 
 def test_convergence_episode_flat_and_dip():
     assert ev.convergence_episode(np.zeros(100)) == 1
+    assert np.isnan(ev.convergence_episode(np.linspace(0, -10, 200))), "a worsening curve never converges"
+    assert np.isnan(ev.convergence_episode(np.r_[np.zeros(100), np.full(99, 10.0), 0.0], window=1))
     r = np.r_[np.zeros(100), np.full(100, 10.0), np.zeros(30), np.full(300, 10.0)]
     # the dip at 200-230 pushes convergence after it
     assert ev.convergence_episode(r, window=20) > 230

@@ -8,7 +8,12 @@ from sspdqn_jax import replay, trainer
 
 ENV = GridWorld(size=5, bank_size=32)
 CFG = trainer.TrainConfig(
-    n_episodes=40, batch_size=16, buffer_capacity=256, learning_starts=32, chunk_steps=60, target_update_every=5
+    n_episodes=40,
+    batch_size=16,
+    buffer_capacity=256,
+    learning_starts=32,
+    chunk_steps=60,
+    target_update_every=5,
 )
 
 
@@ -24,6 +29,11 @@ def tr():
 @pytest.fixture(scope="module")
 def chunk(tr):
     return jax.jit(jax.vmap(tr.run_chunk))
+
+
+@pytest.fixture(scope="module")
+def single_chunk(tr):
+    return jax.jit(tr.run_chunk)
 
 
 @pytest.fixture(scope="module")
@@ -70,11 +80,11 @@ def test_seeds_differ_and_shared_seed_is_paired(batch_run):
     assert not np.array_equal(acts[0], acts[2])
 
 
-def test_vmap_equals_single_agent(tr, batch_run):
+def test_vmap_equals_single_agent(tr, batch_run, single_chunk):
     labels, hps, keys, s = batch_run
     i = 1
     hp_i = jax.tree.map(lambda x: x[i], hps)
-    single = jax.jit(tr.run_chunk)(jax.jit(tr.init)(hp_i, keys[i]), hp_i)
+    single = single_chunk(jax.jit(tr.init)(hp_i, keys[i]), hp_i)
     for a, b in zip(jax.tree.leaves(single.params), jax.tree.leaves(s.params), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=2e-4, atol=2e-5)
     np.testing.assert_array_equal(single.metrics.length, s.metrics.length[i])
@@ -92,10 +102,10 @@ def test_learning_happens_and_metrics_recorded(batch_run):
     assert np.all(np.asarray(s.metrics.tier_sizes)[w].sum(-1) <= CFG.buffer_capacity)
 
 
-def test_target_sync_every_c_updates(tr):
+def test_target_sync_every_c_updates(tr, single_chunk):
     hp = _hp()
     s = jax.jit(tr.init)(hp, jax.random.key(3))
-    step = jax.jit(lambda s: tr.run_chunk(s, hp))
+    step = lambda s: single_chunk(s, hp)
     synced_seen = unsynced_seen = False
     for _ in range(4):
         s = step(s)
@@ -113,19 +123,21 @@ def test_target_sync_every_c_updates(tr):
     assert unsynced_seen or synced_seen
 
 
-def test_finished_agents_stop_learning(tr, chunk):
-    hps = trainer.stack([_hp(), _hp()])
-    cfg_short = trainer.TrainConfig(**{**CFG.__dict__, "n_episodes": 2})
-    tr2 = trainer.make_train(ENV, cfg_short, _hp().env)
-    s = jax.jit(jax.vmap(tr2.init))(hps, jnp.stack([jax.random.key(0), jax.random.key(1)]))
-    ch = jax.jit(jax.vmap(tr2.run_chunk))
-    s = ch(s, hps)
-    s = ch(s, hps)
-    assert np.all(np.asarray(s.episode) == 2)
-    before = int(s.n_updates[0])
-    s2 = ch(s, hps)
-    assert int(s2.n_updates[0]) == before
-    np.testing.assert_array_equal(jax.tree.leaves(s2.params)[0], jax.tree.leaves(s.params)[0])
+def test_finished_agents_stop_learning(chunk, batch_run):
+    _, hps, _, s = batch_run
+    for _ in range(40):  # until the first agent has its n_episodes
+        if np.any(np.asarray(s.episode) >= CFG.n_episodes):
+            break
+        s = chunk(s, hps)
+    done = np.asarray(s.episode) >= CFG.n_episodes
+    assert done.any() and not done.all(), "need one finished and one running agent"
+    i, j = int(np.argmax(done)), int(np.argmin(done))
+    before_updates = np.asarray(s.n_updates)
+    before_params = np.asarray(jax.tree.leaves(s.params)[0])
+    s2 = chunk(s, hps)
+    assert int(s2.n_updates[i]) == before_updates[i]
+    np.testing.assert_array_equal(np.asarray(jax.tree.leaves(s2.params)[0])[i], before_params[i])
+    assert int(s2.n_updates[j]) > before_updates[j], "the unfinished agent keeps learning"
 
 
 def test_one_xla_program_without_host_callbacks(tr):
@@ -138,3 +150,23 @@ def test_one_xla_program_without_host_callbacks(tr):
     assert "host_callback" not in hlo and "xla_python" not in hlo
     # the scanned step is a single while loop inside one module
     assert text.count("func.func public @main") == 1
+
+
+@pytest.mark.slow
+def test_ss_per_learns_an_easy_map():
+    """SS-PER-DQN reaches >= 90% greedy success on an empty 5x5 map within a CPU-sized budget."""
+    from sspdqn_jax.evaluate import make_evaluate, summarize_eval
+
+    env = GridWorld(size=5, bank_size=256)
+    params = env.make_params(reward_mode="shaped", obstacle_density=0.0, max_steps=20, min_goal_distance=1.5)
+    cfg = trainer.TrainConfig(
+        n_episodes=800, batch_size=32, buffer_capacity=5000, learning_starts=200, chunk_steps=2000,
+        eps_decay=0.985, refresh_bank=False,
+    )  # fmt: skip
+    tr = trainer.make_train(env, cfg, params)
+    hp = trainer.make_hparams(replay.PRESETS["ss_per"], params)
+    s = jax.jit(tr.train)(hp, jax.random.key(1))
+    assert int(s.episode) == cfg.n_episodes
+    ev = jax.jit(make_evaluate(env, tr.network, 200, 20))(s.params, s.env_params, jax.random.key(7))
+    summary = summarize_eval(jax.device_get(ev))
+    assert summary["success_rate"] >= 0.9, summary
