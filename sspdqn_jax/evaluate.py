@@ -16,10 +16,11 @@ from scipy import stats as sps
 
 
 def _default_position(state) -> jax.Array:
-    for name in ("pos", "robot_pos", "xy"):
-        if hasattr(state, name):
-            return jnp.asarray(getattr(state, name), jnp.float32)
-    raise AttributeError("env state has no position field (pos / robot_pos / xy); pass position_fn")
+    if hasattr(state, "pos"):  # Grid World: (row, col)
+        return jnp.asarray(state.pos, jnp.float32)
+    if hasattr(state, "qpos"):  # lidar robot: planar base (x, y, yaw)
+        return jnp.asarray(state.qpos[:2], jnp.float32)
+    raise AttributeError("env state has no position field (pos / qpos); pass position_fn")
 
 
 def make_evaluate(
@@ -42,7 +43,8 @@ def make_evaluate(
     """
     if n_episodes < 1 or max_steps < 1:
         raise ValueError(f"n_episodes={n_episodes} and max_steps={max_steps} must be >= 1")
-    pos_fn = position_fn or _default_position
+    # Positions are only read when a path is recorded.
+    pos_fn = (position_fn or _default_position) if record_path else (lambda state: jnp.zeros((2,), jnp.float32))
     has_bank = hasattr(env, "refresh_bank") and hasattr(env, "reset_to")
 
     def one_episode(params, env_params, i, key):

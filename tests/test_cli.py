@@ -78,3 +78,14 @@ def test_bad_options_fail_before_compiling(argv, field, tmp_path):
     with pytest.raises(SystemExit, match=field):
         train.run([*argv, "--out", str(tmp_path)])
     assert not any(tmp_path.iterdir()), "nothing may be written for invalid options"
+
+
+def test_lidar_cli_smoke(tmp_path):
+    run_dir = train.run(
+        ["--env", "lidar", "--scenario", "dynamic", "--episodes", "3", "--max-steps", "20", "--seeds", "1",
+         "--variants", "ss_per", "--eval-episodes", "3", "--chunk-steps", "30", "--learning-starts", "32",
+         "--buffer", "128", "--batch-size", "16", "--no-progress", "--no-figures", "--out", str(tmp_path)]
+    )  # fmt: skip
+    m = np.load(run_dir / "metrics.npz")
+    assert m["written"].all()
+    assert json.loads((run_dir / "config.json").read_text())["args"]["scenario"] == "dynamic"
