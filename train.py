@@ -204,7 +204,7 @@ def provenance() -> dict:
     d = jax.devices()[0]
     return dict(
         command=" ".join(["python", *sys.argv]),
-        git_commit=git("rev-parse", "HEAD") or "unknown",
+        git_commit=(lambda h: h if len(h) == 40 else "unknown")(git("rev-parse", "HEAD")),
         git_dirty=bool(git("status", "--porcelain", "--untracked-files=no")),
         device=f"{d.platform}: {getattr(d, 'device_kind', '?')} x{jax.device_count()}",
         date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
