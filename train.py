@@ -108,6 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="stop after N chunks, as an interruption would (tests)",
     )
+    a("--devices", type=int, default=None, help="shard the agents over the first N devices (default: all)")
+    a(
+        "--distributed",
+        action="store_true",
+        help="multi-host: call jax.distributed.initialize() first (coordinator from the environment, e.g. "
+        "SLURM); untested, see docs/sharding.md",
+    )
     return p
 
 
@@ -231,6 +238,10 @@ def atomic_savez(dest: Path, **arrays) -> None:
 
 def run(argv=None) -> Path:
     args = build_parser().parse_args(argv)
+    if args.distributed:
+        import jax
+
+        jax.distributed.initialize()
     if args.resume:
         # A resumed run takes every setting from its own config.json, whatever else the command line says.
         if not args.run_name:
@@ -264,7 +275,7 @@ def run(argv=None) -> Path:
     import jax.numpy as jnp
     import numpy as np
 
-    from sspdqn_jax import replay, report, trainer
+    from sspdqn_jax import replay, report, sharding, trainer
     from sspdqn_jax.evaluate import decision_latency_ms, make_evaluate
 
     labels = agent_labels(args)
@@ -292,6 +303,11 @@ def run(argv=None) -> Path:
     # variant comparisons are paired; different seeds differ in all three.
     keys = jnp.stack([jax.random.key_data(jax.random.key(lab["seed"])) for lab in labels])
     keys = jax.random.wrap_key_data(keys)
+    # Agents are split over the devices; padded agents (copies of the last) are dropped before any write.
+    mesh = sharding.make_mesh(getattr(args, "devices", None))
+    args.devices = mesh.size
+    (hps, keys), n_real = sharding.pad_agents((hps, keys), mesh.size)
+    hps, keys = sharding.shard_agents((hps, keys), mesh)
 
     if args.overwrite and not args.resume and run_dir.exists():
         shutil.rmtree(run_dir)
@@ -316,7 +332,7 @@ def run(argv=None) -> Path:
     n_agents, total_eps = len(labels), len(labels) * args.episodes
 
     def save_metrics(st):
-        m = jax.device_get(st.metrics)
+        m = jax.device_get(sharding.unpad(st.metrics, n_real))
         atomic_savez(run_dir / "metrics.npz", **{k: np.asarray(v) for k, v in m.__dict__.items()})
 
     def save_checkpoint(st, n_done):
@@ -344,6 +360,7 @@ def run(argv=None) -> Path:
 
     if args.resume:
         state, n_chunks = load_checkpoint(state)
+        state = sharding.shard_agents(state, mesh)
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
@@ -364,14 +381,14 @@ def run(argv=None) -> Path:
         if bar is not None:
             m = state.metrics
             recent = np.asarray(m.success)[:, :][np.asarray(m.written)]
-            bar.n = int(episodes.sum())
+            bar.n = int(episodes[:n_real].sum())
             bar.set_postfix(success=f"{recent[-50 * n_agents :].mean() if recent.size else 0:.2f}")
             bar.refresh()
         if time.time() - last_ckpt >= args.checkpoint_seconds:
             save_checkpoint(state, n_chunks)
             last_ckpt = time.time()
         save_metrics(state)
-        bad = np.asarray(state.nonfinite)
+        bad = np.asarray(state.nonfinite)[:n_real]
         if bad.any():
             at = np.asarray(state.nonfinite_at)
             msgs = [
@@ -387,6 +404,7 @@ def run(argv=None) -> Path:
         bar.close()
     train_seconds = time.time() - t0
     save_metrics(state)
+    state = sharding.unpad(state, n_real)
 
     # Greedy evaluation on the same test episodes for every agent (paired comparison).
     evaluate = make_evaluate(env, tr.network, n_episodes=args.eval_episodes, max_steps=args.max_steps)
