@@ -1,0 +1,46 @@
+"""Trainer step cost on the GPU for grid and lidar at the paper-run agent counts, as JSON lines.
+
+Run it twice, once with the default XLA flags and once with XLA's command buffers (CUDA graphs) extended to
+while loops and conditionals, to see whether kernel-launch overhead bounds the fused step:
+
+    python benchmarks/gpu_probe.py --out DIR/default.jsonl
+    XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
+        python benchmarks/gpu_probe.py --out DIR/cb.jsonl
+"""
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import jax  # noqa: E402
+from bench_train import make_env, time_chunks  # noqa: E402
+
+VARIANTS = ("dqn", "per", "ss", "ss_per")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--cases", default="grid:20,grid:80,lidar:40", help="env:agents comma list")
+    p.add_argument("--steps", type=int, default=500)
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for case in args.cases.split(","):
+        name, n = case.split(":")
+        env, params_for = make_env(name, 20)
+        row, _, _ = time_chunks(env, params_for, int(n), args.steps, args.repeats, VARIANTS)
+        row.update(env=name, xla_flags=os.environ.get("XLA_FLAGS", ""), device=str(jax.devices()[0]))
+        print(json.dumps(row), flush=True)
+        with out.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+
+
+if __name__ == "__main__":
+    main()
