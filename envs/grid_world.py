@@ -302,9 +302,17 @@ class GridWorld:
         )
         return EnvParams(**fields, bank=bank)
 
-    def refresh_bank(self, key: jax.Array, params: EnvParams) -> EnvParams:
-        """New bank (`bank_size` entries) drawn with `key`; jittable and vmappable over (key, params)."""
-        bank = self._generate_bank(key, params.obstacle_density, params.fixed_map, params.min_goal_distance)
+    def refresh_bank(self, key: jax.Array, params: EnvParams, new_map: bool = False) -> EnvParams:
+        """New bank (`bank_size` entries) drawn with `key`; jittable and vmappable over (key, params).
+
+        With `fixed_map` on, the map of `params.bank` is kept and only start, goal and heading are redrawn, so
+        a fixed map survives the trainer's refresh between chunks and evaluation meets the training map;
+        `new_map=True` (static) draws a new fixed map too (the trainer does at init: one map per agent).
+        Without `fixed_map`, every entry gets a fresh map either way."""
+        shared = None if new_map else jax.tree.map(lambda x: x[0], params.bank)
+        bank = self._generate_bank(
+            key, params.obstacle_density, params.fixed_map, params.min_goal_distance, shared
+        )
         return params.replace(bank=bank)
 
     def bank_from_maps(self, obstacles, starts, goals, headings, **overrides) -> EnvParams:
@@ -377,10 +385,11 @@ class GridWorld:
         fallback = shared.replace(fallback=jnp.array(True))
         return jax.tree.map(lambda x, y: jnp.where(ok, x, y), entry, fallback)
 
-    def _generate_bank(self, key, density, fixed, min_dist) -> Bank:
+    def _generate_bank(self, key, density, fixed, min_dist, shared: Bank | None = None) -> Bank:
         """Up to two passes of ONE vmapped program (a while loop, so it is compiled once). With a fixed map,
         pass 0 draws fresh maps and its entry 0 becomes the shared map (and fallback) of pass 1; without one,
-        only pass 1 runs. The last pass is the bank."""
+        only pass 1 runs. The last pass is the bank. A given `shared` entry skips pass 0: a fixed map is then
+        that entry's map (without a fixed map `shared` is unused: a fresh-map entry never falls back to it)."""
         s, n = self.size, self.bank_size
         keys = jax.random.split(key, (2, n))
         zeros2 = jnp.zeros(2, jnp.int32)
@@ -395,7 +404,10 @@ class GridWorld:
             bank = jax.vmap(lambda k: self._make_entry(k, density, fixed_pass, min_dist, shared))(keys[i])
             return i + 1, jax.tree.map(lambda x: x[0], bank), bank
 
-        init = (jnp.where(fixed, 0, 1), dummy, empty_bank)
+        if shared is None:
+            init = (jnp.where(fixed, 0, 1), dummy, empty_bank)
+        else:
+            init = (jnp.int32(1), shared, empty_bank)
         _, _, bank = jax.lax.while_loop(lambda c: c[0] < 2, one_pass, init)
         return bank
 

@@ -247,7 +247,8 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         params = network.init(k_net, obs0)
         # The agent's own (traced) learning rate lives in the optimizer state; `optimizer.update` reads it there.
         opt_state = optax.inject_hyperparams(optax.adam)(learning_rate=hp.lr).init(params)
-        env_params = env.refresh_bank(k_bank, hp.env) if has_bank else hp.env
+        # new_map: with a fixed map, each agent draws its own; chunk refreshes then keep it.
+        env_params = env.refresh_bank(k_bank, hp.env, new_map=True) if has_bank else hp.env
         obs, env_state = env_reset(jax.random.split(k_reset, n_envs), env_params)
         zf = jnp.zeros((n_envs,), jnp.float32)
         zi = jnp.zeros((n_envs,), jnp.int32)

@@ -310,6 +310,22 @@ def test_keys_give_different_banks(env, params):
     np.testing.assert_array_equal(np.asarray(banks.optimal_steps[1]), np.asarray(single.optimal_steps))
 
 
+def test_refresh_keeps_a_fixed_map(env):
+    """A fixed map survives refresh_bank (the trainer's refresh between chunks, the evaluation's test bank):
+    only start / goal / heading are redrawn; new_map=True draws a new map; random maps stay random."""
+    fixed = env.make_params(jax.random.key(1), min_goal_distance=3.0, max_steps=60, fixed_map=True)
+    refresh = jax.jit(env.refresh_bank, static_argnames="new_map")
+    kept = jax.device_get(refresh(jax.random.key(7), fixed).bank)
+    assert (kept.obstacles == np.asarray(fixed.bank.obstacles)[:1]).all()
+    assert not np.array_equal(kept.start, np.asarray(fixed.bank.start))
+    new = jax.device_get(refresh(jax.random.key(7), fixed, new_map=True).bank)
+    assert (new.obstacles == new.obstacles[:1]).all()
+    assert (new.obstacles[0] != kept.obstacles[0]).any()
+    rand = env.make_params(jax.random.key(1), min_goal_distance=3.0, max_steps=60)
+    again = jax.device_get(refresh(jax.random.key(7), rand).bank)
+    assert (again.obstacles != np.asarray(rand.bank.obstacles)).any(axis=(1, 2)).mean() > 0.9
+
+
 def test_reset_to_and_vmap_match_unbatched(env, fns, params):
     b = params.bank
     obs, state = fns["reset_to"](params, 5)

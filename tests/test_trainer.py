@@ -102,6 +102,20 @@ def test_learning_happens_and_metrics_recorded(batch_run):
     assert np.all(np.asarray(s.metrics.tier_sizes)[w].sum(-1) <= CFG.buffer_capacity)
 
 
+def test_fixed_map_is_kept_across_chunks(tr, chunk):
+    """--fixed-map: each agent draws its own map at init and keeps it through the bank refresh of every chunk."""
+    hp = trainer.make_hparams(
+        replay.PRESETS["dqn"], ENV.make_params(max_steps=20, obstacle_density=0.2, fixed_map=True)
+    )
+    hps = trainer.stack([hp, hp])
+    s = jax.jit(jax.vmap(tr.init))(hps, jnp.stack([jax.random.key(0), jax.random.key(1)]))
+    maps0 = np.asarray(s.env_params.bank.obstacles)  # [agent, entry, H, W]
+    assert (maps0 == maps0[:, :1]).all() and (maps0[0, 0] != maps0[1, 0]).any()
+    for _ in range(2):
+        s = chunk(s, hps)
+        np.testing.assert_array_equal(np.asarray(s.env_params.bank.obstacles), maps0)
+
+
 def test_target_sync_every_c_updates(tr, single_chunk):
     hp = _hp()
     s = jax.jit(tr.init)(hp, jax.random.key(3))
