@@ -419,3 +419,48 @@ def test_seeds_give_different_batches():
     rp = replay.PRESETS["ss_per"]
     run = jax.jit(episode)
     assert not np.array_equal(run(rp, jax.random.key(0))[1], run(rp, jax.random.key(1))[1])
+
+
+# ---------------------------------------------------------------- small-buffer and large-buffer code paths
+
+
+@pytest.mark.parametrize(
+    "name, search_method", [("dqn", "compare_all"), ("ss_per", "compare_all"), ("ss_per", "scan")]
+)
+def test_direct_and_tree_block_choice_give_the_same_distribution(monkeypatch, name, search_method):
+    """Small buffers choose the block in one level over all blocks (`_DIRECT_BLOCKS`) and refresh every
+    block sum on a write (`_WHOLE_REFRESH_LEAVES`); big ones descend group -> block and refresh the touched
+    rows. Forcing each path on the same small buffer: same block sums, both samplers match
+    `expected_batch_share` (chi-square), and neither draws an invalid slot."""
+    rp = replay.PRESETS[name]
+    rng = np.random.default_rng(3)
+    td0, td1 = rng.uniform(0.0, 1.5, 70), rng.exponential(0.5, 70)
+    batch, n_batches = 16, 3000
+    results = {}
+    for path, direct, whole in [("small", 256, 3 * 65_536), ("big", 0, 0)]:
+        monkeypatch.setattr(replay, "_DIRECT_BLOCKS", direct)
+        monkeypatch.setattr(replay, "_WHOLE_REFRESH_LEAVES", whole)
+        add_p, update_p = jax.jit(replay.add), jax.jit(replay.update_priorities)  # fresh traces
+        state = replay.init(EXAMPLE, 100, fanout=3)  # 4 groups of 3 blocks of 9 slots, 70 written
+        state = add_p(state, batch_of(np.arange(70)), jnp.asarray(td0, jnp.float32), rp)
+        state = update_p(state, jnp.arange(0, 70, 2), jnp.asarray(td1[::2], jnp.float32), rp)
+        state = update_p(state, jnp.arange(1, 70, 2), jnp.asarray(td1[1::2], jnp.float32), rp)
+
+        @jax.jit
+        def counts(state):
+            keys = jax.random.split(jax.random.key(9), n_batches)
+            draw = lambda k: replay.sample(k, state, batch, rp, search_method=search_method).indices
+            idx = jax.vmap(draw)(keys).reshape(-1)
+            return jnp.zeros(replay.capacity_of(state), jnp.int32).at[idx].add(1)
+
+        results[path] = (state, np.asarray(counts(state)))
+    (s_small, c_small), (s_big, c_big) = results["small"], results["big"]
+    np.testing.assert_array_equal(s_small.pa, s_big.pa)
+    np.testing.assert_array_equal(s_small.block_count, s_big.block_count)
+    np.testing.assert_allclose(s_small.block_mass, s_big.block_mass, rtol=1e-6)
+    expected = np.asarray(batch_share(s_small, rp, batch), np.float64) * batch * n_batches
+    pos = expected > 0
+    for c in (c_small, c_big):
+        assert np.all(c[~pos] == 0)
+        _, pvalue = stats.chisquare(c[pos], expected[pos] * c[pos].sum() / expected[pos].sum())
+        assert pvalue > 1e-3, (name, search_method, pvalue)
