@@ -90,6 +90,13 @@ def build_parser() -> argparse.ArgumentParser:
     a("--eps-decay", type=float, default=0.995, help="per-episode epsilon decay")
     a("--chunk-steps", type=int, default=None, help="env steps per jitted chunk (host acts between chunks)")
     a("--eval-episodes", type=int, default=None, help="greedy test episodes per agent")
+    a(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="stop training after this many seconds (checked between chunks), then evaluate and report the agents "
+        "as they are; config.json and table.md say the run was cut short and how many episodes each agent had",
+    )
     a("--out", default="results", help="parent folder of run folders")
     a("--run-name", default=None, help="run folder name (default: derived from the settings)")
     a("--overwrite", action="store_true", help="replace an existing run folder")
@@ -112,10 +119,45 @@ def build_parser() -> argparse.ArgumentParser:
     a(
         "--distributed",
         action="store_true",
-        help="multi-host: call jax.distributed.initialize() first (coordinator from the environment, e.g. "
-        "SLURM); untested, see docs/sharding.md",
+        help="several processes (one per host): call jax.distributed.initialize() first; the agents are "
+        "sharded over every process's devices, process 0 writes the files (see docs/sharding.md)",
+    )
+    a(
+        "--coordinator",
+        default=None,
+        help="with --distributed: process 0's host:port (default: $JAX_COORDINATOR_ADDRESS, else detected "
+        "from SLURM/Open MPI)",
+    )
+    a(
+        "--num-processes",
+        type=int,
+        default=None,
+        help="with --distributed: number of processes (default: $JAX_NUM_PROCESSES, else detected)",
+    )
+    a(
+        "--process-id",
+        type=int,
+        default=None,
+        help="with --distributed: this process's index, 0 is the coordinator (default: $JAX_PROCESS_ID, else "
+        "detected)",
     )
     return p
+
+
+def init_distributed(args) -> None:
+    """jax.distributed.initialize from the flags, else $JAX_COORDINATOR_ADDRESS / $JAX_NUM_PROCESSES /
+    $JAX_PROCESS_ID, else JAX's own cluster detection (SLURM, Open MPI, ...) for whatever is still unset."""
+    import jax
+
+    def env_int(name):
+        v = os.environ.get(name)
+        return int(v) if v not in (None, "") else None
+
+    jax.distributed.initialize(
+        coordinator_address=args.coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS") or None,
+        num_processes=args.num_processes if args.num_processes is not None else env_int("JAX_NUM_PROCESSES"),
+        process_id=args.process_id if args.process_id is not None else env_int("JAX_PROCESS_ID"),
+    )
 
 
 def resolve(args: argparse.Namespace) -> argparse.Namespace:
@@ -149,6 +191,8 @@ def resolve(args: argparse.Namespace) -> argparse.Namespace:
             errors.append(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= {lo}")
     if args.seed_start < 0:
         errors.append(f"--seed-start={args.seed_start} must be >= 0")
+    if getattr(args, "time_limit", None) is not None and not args.time_limit > 0:
+        errors.append(f"--time-limit={args.time_limit} must be > 0 seconds")
     if not 0.0 <= args.density < 0.9:
         errors.append(f"--density={args.density} must be in [0, 0.9)")
     if errors:
@@ -214,6 +258,7 @@ def provenance() -> dict:
         git_commit=(lambda h: h if len(h) == 40 else "unknown")(git("rev-parse", "HEAD")),
         git_dirty=bool(git("status", "--porcelain", "--untracked-files=no")),
         device=f"{d.platform}: {getattr(d, 'device_kind', '?')} x{jax.device_count()}",
+        processes=jax.process_count(),
         date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         versions=versions,
         python=sys.version.split()[0],
@@ -239,9 +284,9 @@ def atomic_savez(dest: Path, **arrays) -> None:
 def run(argv=None) -> Path:
     args = build_parser().parse_args(argv)
     if args.distributed:
-        import jax
-
-        jax.distributed.initialize()
+        init_distributed(args)
+    # With several processes, every process runs this whole function (the collectives need all of them);
+    # only process 0 touches the run folder, and every host read goes through sharding.to_host.
     if args.resume:
         # A resumed run takes every setting from its own config.json, whatever else the command line says.
         if not args.run_name:
@@ -259,17 +304,6 @@ def run(argv=None) -> Path:
         )
         args = argparse.Namespace(**saved)
     args = resolve(args)
-    run_name = args.run_name or (
-        f"{args.env}{'-' + args.scenario if args.env == 'lidar' else ''}-{args.preset}-"
-        f"{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    )
-    run_dir = Path(args.out) / run_name
-    if run_dir.exists() and not (args.resume or args.overwrite):
-        raise SystemExit(
-            f"train.py: {run_dir} exists; pass --resume to continue it or --overwrite to replace it"
-        )
-    if args.resume and not (run_dir / "checkpoints" / "state.npz").exists():
-        raise SystemExit(f"train.py: --resume: no checkpoint in {run_dir / 'checkpoints'}")
 
     import jax
     import jax.numpy as jnp
@@ -277,6 +311,24 @@ def run(argv=None) -> Path:
 
     from sspdqn_jax import replay, report, sharding, trainer
     from sspdqn_jax.evaluate import decision_latency_ms, make_evaluate
+
+    main = sharding.is_main()
+    # Every process must name the same folder: the default name's time stamp is process 0's.
+    stamp = sharding.agree(int(time.time())) if jax.process_count() > 1 else None
+    now = datetime.datetime.now() if stamp is None else datetime.datetime.fromtimestamp(stamp)
+    run_name = args.run_name or (
+        f"{args.env}{'-' + args.scenario if args.env == 'lidar' else ''}-{args.preset}-"
+        f"{now.strftime('%Y%m%d-%H%M%S')}"
+    )
+    run_dir = Path(args.out) / run_name
+    refusal = None
+    if run_dir.exists() and not (args.resume or args.overwrite):
+        refusal = f"train.py: {run_dir} exists; pass --resume to continue it or --overwrite to replace it"
+    elif args.resume and not (run_dir / "checkpoints" / "state.npz").exists():
+        refusal = f"train.py: --resume: no checkpoint in {run_dir / 'checkpoints'}"
+    # All processes check before process 0 creates anything, and all stop if any of them refuses.
+    if sharding.any_process(refusal is not None):
+        raise SystemExit(refusal or f"train.py: another process refused to start {run_dir}; see its output")
 
     labels = agent_labels(args)
     env, params_for = make_env(args)
@@ -309,18 +361,19 @@ def run(argv=None) -> Path:
     (hps, keys), n_real = sharding.pad_agents((hps, keys), mesh.size)
     hps, keys = sharding.shard_agents((hps, keys), mesh)
 
-    if args.overwrite and not args.resume and run_dir.exists():
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "checkpoints").mkdir(exist_ok=True)
     cfg = dict(
         run_name=run_name,
         args={k: v for k, v in vars(args).items() if k != "variant_list"},
         train_config=config.__dict__,
         provenance=provenance(),
     )
-    atomic_write_json(run_dir / "config.json", cfg)
-    atomic_write_json(run_dir / "agents.json", labels)
+    if main:
+        if args.overwrite and not args.resume and run_dir.exists():
+            shutil.rmtree(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "checkpoints").mkdir(exist_ok=True)
+        atomic_write_json(run_dir / "config.json", cfg)
+        atomic_write_json(run_dir / "agents.json", labels)
 
     tr = trainer.make_train(env, config, example_env_params=next(iter(env_params.values())))
     init = jax.jit(jax.vmap(tr.init))
@@ -331,19 +384,24 @@ def run(argv=None) -> Path:
     max_chunks = -(-cap_steps // (args.chunk_steps * args.n_envs)) + 1
     n_agents, total_eps = len(labels), len(labels) * args.episodes
 
-    def save_metrics(st):
-        m = jax.device_get(sharding.unpad(st.metrics, n_real))
-        atomic_savez(run_dir / "metrics.npz", **{k: np.asarray(v) for k, v in m.__dict__.items()})
+    # Host reads gather every process's shards (sharding.to_host, a collective all processes make); only
+    # process 0 writes.
+    def host_metrics(st):
+        return sharding.unpad(sharding.to_host(st.metrics), n_real)
+
+    def save_metrics(m):
+        if main:
+            atomic_savez(run_dir / "metrics.npz", **{k: np.asarray(v) for k, v in m.__dict__.items()})
 
     def save_checkpoint(st, n_done):
-        # PRNG keys are saved as their raw data and re-wrapped on load.
-        host = [
-            np.asarray(jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
-            for x in jax.tree.leaves(st)
-        ]
-        atomic_savez(
-            run_dir / "checkpoints" / "state.npz", n_chunks=n_done, **{f"a{i}": x for i, x in enumerate(host)}
-        )
+        # PRNG keys are saved as their raw data (to_host) and re-wrapped on load.
+        host = jax.tree.leaves(sharding.to_host(st))
+        if main:
+            atomic_savez(
+                run_dir / "checkpoints" / "state.npz",
+                n_chunks=n_done,
+                **{f"a{i}": x for i, x in enumerate(host)},
+            )
 
     def load_checkpoint(template):
         ck = np.load(run_dir / "checkpoints" / "state.npz")
@@ -362,35 +420,40 @@ def run(argv=None) -> Path:
         state, n_chunks = load_checkpoint(state)
         state = sharding.shard_agents(state, mesh)
     bar = None
-    if not args.no_progress:
+    if not args.no_progress and main:
         from tqdm import tqdm
 
         bar = tqdm(total=total_eps, unit="ep", desc=f"{n_agents} agents", dynamic_ncols=True)
     t0 = last_ckpt = time.time()
+    cut_short = False
     while n_chunks < max_chunks:
         if args.stop_after_chunks is not None and n_chunks >= args.stop_after_chunks:
             raise SystemExit(
                 f"train.py: stopped after {n_chunks} chunks (--stop-after-chunks); --resume continues"
             )
-        done = np.asarray(trainer.is_done(state, hps, config))
+        done = sharding.to_host(trainer.is_done(state, hps, config))
         if done.all():
+            break
+        if args.time_limit is not None and time.time() - t0 >= args.time_limit:
+            cut_short = True
             break
         state = chunk(state, hps)
         n_chunks += 1
-        episodes = np.asarray(state.episode)
+        m = host_metrics(state)
+        episodes = sharding.to_host(state.episode)  # a collective: every process, bar or not
         if bar is not None:
-            m = state.metrics
-            recent = np.asarray(m.success)[:, :][np.asarray(m.written)]
+            recent = np.asarray(m.success)[np.asarray(m.written)]
             bar.n = int(episodes[:n_real].sum())
             bar.set_postfix(success=f"{recent[-50 * n_agents :].mean() if recent.size else 0:.2f}")
             bar.refresh()
-        if time.time() - last_ckpt >= args.checkpoint_seconds:
+        # Process 0's clock decides, so every process joins the checkpoint's gather.
+        if sharding.agree(time.time() - last_ckpt >= args.checkpoint_seconds):
             save_checkpoint(state, n_chunks)
             last_ckpt = time.time()
-        save_metrics(state)
-        bad = np.asarray(state.nonfinite)[:n_real]
+        save_metrics(m)
+        bad, at = sharding.to_host((state.nonfinite, state.nonfinite_at))
+        bad = bad[:n_real]
         if bad.any():
-            at = np.asarray(state.nonfinite_at)
             msgs = [
                 f"agent {i} ({labels[i]['variant']}, {labels[i]['reward_mode']}, seed {labels[i]['seed']}): "
                 f"episode {at[i, 0]}, step {at[i, 1]}"
@@ -403,21 +466,28 @@ def run(argv=None) -> Path:
     if bar is not None:
         bar.close()
     train_seconds = time.time() - t0
-    save_metrics(state)
-    state = sharding.unpad(state, n_real)
+    save_metrics(host_metrics(state))
 
-    # Greedy evaluation on the same test episodes for every agent (paired comparison).
+    # Greedy evaluation on the same test episodes for every agent (paired comparison), sharded like training
+    # (padded agents included, dropped from the gathered results).
     evaluate = make_evaluate(env, tr.network, n_episodes=args.eval_episodes, max_steps=args.max_steps)
     eval_key = jax.random.key(10_000 + args.seed_start)
-    ev = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(state.params, state.env_params, eval_key)
-    ev = {k: np.asarray(v) for k, v in ev.items()}
+    mesh_key = sharding.replicate(eval_key, mesh)
+    ev = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(state.params, state.env_params, mesh_key)
+    ev = sharding.unpad(sharding.to_host(ev), n_real)
     if args.env == "grid":
         # Figure 3: every agent's path on test map 0 (the same map for all agents of a seed).
         ev1 = make_evaluate(env, tr.network, n_episodes=1, max_steps=args.max_steps, record_path=True)
-        p = jax.jit(jax.vmap(ev1, in_axes=(0, 0, None)))(state.params, state.env_params, eval_key)
-        ev["path"] = np.asarray(p["path"][:, 0])
+        p = jax.jit(jax.vmap(ev1, in_axes=(0, 0, None)))(state.params, state.env_params, mesh_key)
+        ev["path"] = sharding.unpad(sharding.to_host(p["path"]), n_real)[:, 0]
+    params, env_params0 = sharding.to_host((state.params, jax.tree.map(lambda x: x[:1], state.env_params)))
+    if not main:
+        # Everything left is host-side and written by process 0; wait for it so all processes end together.
+        sharding.barrier("train.py: process 0 wrote the results")
+        return run_dir
+    if args.env == "grid":
         test_params = env.refresh_bank(
-            jax.random.split(eval_key)[0], jax.tree.map(lambda x: x[0], state.env_params)
+            jax.random.split(eval_key)[0], jax.tree.map(lambda x: x[0], env_params0)
         )
         _, s0 = env.reset_to(test_params, 0)
         ev["fig3_map"], ev["fig3_start"], ev["fig3_goal"] = (
@@ -431,14 +501,21 @@ def run(argv=None) -> Path:
     latency = {}
     for v in args.variant_list:
         i = next(j for j, lab in enumerate(labels) if lab["variant"] == v)
-        latency[v] = decision_latency_ms(tr.network, jax.tree.map(lambda x: x[i], state.params), obs0)
+        one = jax.device_put(jax.tree.map(lambda x: x[i], params), jax.local_devices()[0])
+        latency[v] = decision_latency_ms(tr.network, one, obs0)
     atomic_write_json(run_dir / "latency.json", latency)
     cfg["train_seconds"] = train_seconds
     cfg["chunks"] = n_chunks
+    if cut_short:
+        eps = sharding.to_host(state.episode)
+        cfg["cut_short"] = dict(
+            time_limit_s=args.time_limit, episodes_min=int(eps.min()), episodes_max=int(eps.max())
+        )
     atomic_write_json(run_dir / "config.json", cfg)
     report.make_report(run_dir, figures=not args.no_figures)
     print(f"\nwrote {run_dir}  (training {train_seconds:.0f} s)")
     print((run_dir / "table.md").read_text())
+    sharding.barrier("train.py: process 0 wrote the results")
     return run_dir
 
 
