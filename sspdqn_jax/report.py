@@ -172,6 +172,13 @@ def table_markdown(summary: dict, config: dict) -> str:
             f"`{prov.get('git_commit', '?')}`, device {prov.get('device', '?')}, date {prov.get('date', '?')}.",
             "",
         ]
+    cut = (config or {}).get("cut_short")
+    if cut:
+        lines += [
+            f"**Cut short by --time-limit {cut['time_limit_s']:g} s: agents trained {cut['episodes_min']}-"
+            f"{cut['episodes_max']} of {config['train_config']['n_episodes']} episodes; evaluated as they were.**",
+            "",
+        ]
     lines.append("Mean ± std over seeds (n in the seeds column). Convergence: docs/paper-notes.md.")
     lines.append("")
     head = ["Variant", "Reward", "Seeds"] + [name for _, name, _ in METRICS]
