@@ -64,6 +64,17 @@ def test_report_regenerates(full_run):
     assert (run_dir / "table.md").exists() and len(summary["groups"]) == 2
 
 
+def test_time_limit_cuts_short_and_still_reports(tmp_path):
+    """--time-limit stops training after the first chunk past the limit; evaluation and the report still run
+    and say the run was cut short (TINY's shapes, so the compile cache of the smoke run is reused)."""
+    run_dir = train.run([*TINY, "--out", str(tmp_path), "--run-name", "cut", "--time-limit", "0.001"])
+    cut = json.loads((run_dir / "config.json").read_text())["cut_short"]
+    assert 1 <= cut["episodes_min"] <= cut["episodes_max"] < 20 and cut["time_limit_s"] == 0.001
+    assert json.loads((run_dir / "config.json").read_text())["chunks"] == 1
+    assert "Cut short by --time-limit" in (run_dir / "table.md").read_text()
+    assert (run_dir / "eval.npz").exists()
+
+
 @pytest.mark.parametrize(
     "argv, field",
     [
@@ -72,6 +83,7 @@ def test_report_regenerates(full_run):
         (["--density", "0.95"], "--density"),
         (["--episodes", "0"], "--episodes"),
         (["--grid-size", "3"], "--grid-size"),
+        (["--time-limit", "0"], "--time-limit"),
     ],
 )
 def test_bad_options_fail_before_compiling(argv, field, tmp_path):
