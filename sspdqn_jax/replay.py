@@ -64,12 +64,6 @@ __all__ = [
 _FLAT, _FIXED, _DYNAMIC = RATIO_MODES["flat"], RATIO_MODES["fixed"], RATIO_MODES["dynamic"]
 _IS_OFF, _IS_TIER, _IS_GLOBAL = IS_MODES["off"], IS_MODES["tier"], IS_MODES["global"]
 _SEARCH_METHODS = ("scan", "scan_unrolled", "sort", "compare_all")
-# Up to this many blocks (static), "compare_all" chooses the block in one level (prefix sums of n_blocks
-# terms per tier): fan-out 10 at capacity 10k gives 100 blocks; 1M (1,024 blocks) keeps group + block.
-_DIRECT_BLOCKS = 256
-# Up to this many leaves (3 x padded capacity, static), writes recompute every block sum (one fused pass)
-# rather than gather, sum and scatter the touched rows: 10k -> 30,000 leaves, 65,536 -> 196,608.
-_WHOLE_REFRESH_LEAVES = 3 * 65_536
 
 
 @struct.dataclass
@@ -181,12 +175,11 @@ def _refresh_blocks(state: ReplayState, tiers: jax.Array, blocks: jax.Array) -> 
     """Recomputes mass and count of the (tier, block) rows listed from their leaves (duplicates harmless).
 
     A write changes at most two rows per slot (its old and its new tier), so callers list those. When at
-    least 3 n_blocks rows are listed, or the whole buffer is small (`_WHOLE_REFRESH_LEAVES`; static facts
-    of the shapes), every row is recomputed instead: one fused pass over the leaves instead of a row gather,
-    two reductions and two scatters (fewer kernels at 10k; at 1M the targeted refresh reads far less).
+    least 3 n_blocks rows are listed (a static fact of the shapes) every row is recomputed instead, which
+    reads fewer leaves then and keeps a big `add` within memory.
     """
     _, n_blocks, bs = state.pa.shape
-    if blocks.shape[0] >= NUM_TIERS * n_blocks or state.pa.size <= _WHOLE_REFRESH_LEAVES:
+    if blocks.shape[0] >= NUM_TIERS * n_blocks:
         return state.replace(
             block_mass=jnp.sum(state.pa, axis=-1), block_count=jnp.sum(state.pa > 0, axis=-1, dtype=jnp.int32)
         )
@@ -272,15 +265,14 @@ def update_priorities(
     d = jnp.abs(jnp.asarray(td_errors, jnp.float32))
     n_blocks, bs = state.priority.shape
     b, s = indices // bs, indices % bs
-    column = state.pa[:, b, s] > 0  # [3, n], at most one True per slot
-    was_valid = column[0] | column[1] | column[2]
-    cur_tier = jnp.where(column[1], TIER_M, jnp.where(column[2], TIER_L, TIER_H)).astype(jnp.int32)
+    column = state.pa[:, b, s] > 0  # [3, n]
+    was_valid = jnp.any(column, axis=0)
+    cur_tier = jnp.argmax(column, axis=0).astype(jnp.int32)
     old_tier = cur_tier if tiers is None else jnp.asarray(tiers, jnp.int32)
     # Eq. (2) input: mean |delta| of each tier over this mini-batch (draws from unwritten slots ignored).
-    # Count and sum per tier as one [3, n] x [n, 2] matmul (one kernel instead of two split reductions).
-    onehot = ((jnp.arange(NUM_TIERS)[:, None] == old_tier[None, :]) & was_valid[None, :]).astype(jnp.float32)
-    n_sum = jnp.matmul(onehot, jnp.stack([jnp.ones_like(d), d], 1), precision=jax.lax.Precision.HIGHEST)
-    n_t, sum_t = n_sum[:, 0], n_sum[:, 1]
+    onehot = (old_tier[:, None] == jnp.arange(NUM_TIERS)) & was_valid[:, None]
+    n_t = jnp.sum(onehot, axis=0)
+    sum_t = jnp.sum(jnp.where(onehot, d[:, None], 0.0), axis=0)
     tier_mean = jnp.where(n_t > 0, sum_t / jnp.maximum(n_t, 1), state.tier_mean_td)
 
     # Duplicates: only the last draw of a slot writes, so a slot can never end up in two tiers.
@@ -375,8 +367,7 @@ def _prefix(x: jax.Array) -> jax.Array:
     """Inclusive prefix sums along the last axis of a short row (n <= fan-out), as a sequential chain.
 
     A chain c_j = c_{j-1} + x_j is monotone under IEEE rounding (x_j >= 0), and c_j == c_{j-1} exactly when
-    x_j == 0; the `jnp.searchsorted` methods of `_choose` rely on both. XLA emits the unrolled chain as about
-    n small kernels, so the default "compare_all" path uses `_prefix_dot` instead.
+    x_j == 0; `_choose` relies on both. XLA fuses the unrolled chain into one elementwise loop.
     """
     out = [x[..., 0]]
     for j in range(1, x.shape[-1]):
@@ -384,62 +375,25 @@ def _prefix(x: jax.Array) -> jax.Array:
     return jnp.stack(out, axis=-1)
 
 
-def _prefix_dot(x: jax.Array) -> jax.Array:
-    """Inclusive prefix sums along the last axis as ONE matmul with an upper-triangular 0/1 matrix.
-
-    Why: the unrolled chain of `_prefix` costs ~n kernels per level (XLA fuses each add separately), and
-    jnp.cumsum lowers to a reduce-window that XLA:CPU runs in O(n^2) per row with several kernels; a dot is
-    one kernel on CPU and GPU. `precision=HIGHEST` keeps float32 (no TF32 on GPU). Rounding is that of an
-    n-term float32 sum (n <= fan-out); `_select` does not need the result to be monotone.
-    """
-    n = x.shape[-1]
-    tri = (jnp.arange(n)[:, None] <= jnp.arange(n)[None, :]).astype(x.dtype)
-    return jnp.matmul(x, tri, precision=jax.lax.Precision.HIGHEST)
-
-
-def _select(x: jax.Array, cs: jax.Array, u: jax.Array) -> jax.Array:
-    """Inverse CDF per row: child i of masses x f32[B, n] >= 0 with probability x[i] / sum(x), given their
-    prefix sums cs f32[B, n] (any rounding) and u f32[B] in [0, 1).
-
-    i = the first j with x_j > 0 and cs_j > u * cs_last; if rounding leaves no such j, the last j with
-    x_j > 0. In exact arithmetic the condition x_j > 0 is implied (cs_j > t >= cs_{j-1}), so it only acts
-    on rounding, and it makes a zero-mass child unreachable whatever the rounding and whatever the order in
-    which `cs` was summed; an all-zero row gives 0. Both reductions read one [B, n] array (one fused pass).
-    """
-    n = x.shape[-1]
-    j = jnp.arange(n, dtype=jnp.int32)
-    pos = x > 0
-    hit = pos & (cs > (u * cs[:, -1])[:, None])
-    first = jnp.min(jnp.where(hit, j, n), axis=1)
-    last = jnp.max(jnp.where(pos, j, 0), axis=1)
-    return jnp.where(first < n, first, last).astype(jnp.int32)
-
-
 def _choose(x: jax.Array, u: jax.Array, method: str) -> jax.Array:
     """Inverse CDF per row: for masses x f32[B, n] >= 0 and u f32[B] in [0, 1), child i with probability
     x[i] / sum(x) (up to float32 rounding of n <= k terms).
 
-    "compare_all": `_select` on `_prefix_dot` (one matmul and one fused compare-and-reduce pass).
-    Other methods go through jnp.searchsorted on the chain `_prefix`: i = #{j : c_j <= u * c_last}, clamped
-    to the first j with c_j == c_last; with a monotone chain this always gives c_i > c_{i-1}, i.e.
-    x[i] > 0, so a zero-mass child is never chosen when the row has any mass; an all-zero row gives 0.
+    i = #{j : c_j <= u * c_last}, clamped to the first j with c_j == c_last. With a monotone chain c this
+    always gives c_i > c_{i-1}, i.e. x[i] > 0, even when u * total rounds up to the total, so a zero-mass
+    child is never chosen when the row has any mass; an all-zero row gives 0. "compare_all" counts in
+    one fused pass; other methods go through jnp.searchsorted.
     """
-    if method == "compare_all":
-        return _select(x, _prefix_dot(x), u)
     cs = _prefix(x)
     total = cs[:, -1]
     target = u * total
-    search = jax.vmap(lambda c, v, side: jnp.searchsorted(c, v, side=side, method=method), (0, 0, None))
-    i, last = search(cs, target, "right"), search(cs, total, "left")
-    return jnp.minimum(i, last).astype(jnp.int32)
-
-
-def _choose_top(x: jax.Array, rows: jax.Array, u: jax.Array, method: str) -> jax.Array:
-    """`_choose` on x[rows] for a small table x f32[r, n] (one row per tier): with "compare_all" the prefix
-    sums are computed once per table row, not once per draw, and gathered with the masses."""
     if method == "compare_all":
-        return _select(x[rows], _prefix_dot(x)[rows], u)
-    return _choose(x[rows], u, method)
+        i = jnp.sum(cs <= target[:, None], axis=1, dtype=jnp.int32)
+        last = jnp.sum(cs < total[:, None], axis=1, dtype=jnp.int32)
+    else:
+        search = jax.vmap(lambda c, v, side: jnp.searchsorted(c, v, side=side, method=method), (0, 0, None))
+        i, last = search(cs, target, "right"), search(cs, total, "left")
+    return jnp.minimum(i, last).astype(jnp.int32)
 
 
 def sample(
@@ -481,20 +435,14 @@ def sample(
     # Tier of each draw: deterministic quotas (H first), or proportional to mass in flat mode.
     draw = jnp.arange(batch_size)
     strat_tier = (draw >= q[0]).astype(jnp.int32) + (draw >= q[0] + q[1]).astype(jnp.int32)
-    flat_tier = _choose_top(mass[None, :], jnp.zeros(batch_size, jnp.int32), u[0], search_method)
+    flat_tier = _choose(jnp.broadcast_to(mass, (batch_size, NUM_TIERS)), u[0], search_method)
     tiers = jnp.where(flat, flat_tier, strat_tier)
 
     # Descend the implicit tree: group of k blocks, block, sub-block of k slots, slot. Every level's child
     # masses are summed from exact stored values (block sums or leaves), so no error accumulates.
-    if search_method == "compare_all" and n_blocks <= _DIRECT_BLOCKS:
-        # Small buffers (10k: 100 blocks): group and block levels merged into one choice among all blocks,
-        # its prefix sums computed once per tier (one [3, n_blocks] matmul), so each draw costs one
-        # compare-and-reduce pass over n_blocks instead of two levels (fewer kernels; see `_prefix_dot`).
-        blocks = _choose_top(state.block_mass, tiers, u[1], search_method)
-    else:
-        bm = state.block_mass.reshape(NUM_TIERS, n_blocks // k, k)  # [3, groups, k]
-        group = _choose_top(jnp.sum(bm, axis=-1), tiers, u[1], search_method)
-        blocks = group * k + _choose(bm[tiers, group], u[2], search_method)
+    bm = state.block_mass.reshape(NUM_TIERS, n_blocks // k, k)  # [3, groups, k]
+    group = _choose(jnp.sum(bm, axis=-1)[tiers], u[1], search_method)
+    blocks = group * k + _choose(bm[tiers, group], u[2], search_method)
     rows = jnp.take(state.pa.reshape(NUM_TIERS * n_blocks, bs), tiers * n_blocks + blocks, axis=0)
     rows = rows.reshape(batch_size, k, k)  # zero outside the draw's tier
     sub = _choose(jnp.sum(rows, axis=-1), u[3], search_method)
