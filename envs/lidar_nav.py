@@ -435,7 +435,15 @@ class LidarNav:
         info = {
             "success": success,
             "collision": collision,
-            "optimal_steps": state.optimal_length,
+            # In actions, like the grid's, so evaluation's path / optimal and SPL compare like with like: the
+            # fewest steps that can bring the straight distance within the goal radius (a lower bound).
+            "optimal_steps": jnp.maximum(
+                jnp.ceil(
+                    (state.optimal_length - params.goal_radius) / (params.linear_speed * self.control_period)
+                    - 1e-4
+                ),
+                1.0,
+            ),
             "path_length": nxt.path_length,
             "time": time,
         }

@@ -339,7 +339,8 @@ def test_goal_and_shaped_and_sparse_rewards_in_one_vmapped_program(kit):
     reward = np.asarray(reward)
     # 0: 0.075 m towards a goal 0.25 m away ends within 0.2 m: success
     assert bool(terminated[0]) and bool(info["success"][0]) and reward[0] == 10.0
-    assert float(info["optimal_steps"][0]) == pytest.approx(0.25, abs=1e-6)
+    # optimal_steps is in actions: (0.25 - 0.2) m / 0.075 m per step -> 1; (1.5 - 0.2) / 0.075 -> 18
+    assert float(info["optimal_steps"][0]) == 1.0 and float(info["optimal_steps"][1]) == 18.0
     # 1: progress d_{t-1} - d_t minus C_step, straight on: no heading penalty
     d1 = 1.5 - np.linalg.norm(np.array([1.5, 0.0]) - np.asarray(nxt.qpos[1, :2]))
     assert 0.07 < d1 < 0.076
