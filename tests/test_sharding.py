@@ -1,4 +1,5 @@
-"""Agent-axis sharding: pad/unpad, the mesh check, and sharded == unsharded bit for bit on 4 forced CPU devices.
+"""Agent-axis sharding: pad/unpad, the mesh check, and sharded vs unsharded on 4 forced CPU devices (integer leaves
+equal exactly, float leaves within rtol 1e-3: XLA:CPU rounds differently per device batch shape, docs/sharding.md).
 
 The multi-device part runs in a subprocess because XLA_FLAGS must be set before jax initialises, and this test
 session's jax already is.
