@@ -80,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
     a("--grid-size", type=int, default=None, help="grid side length (grid env)")
     a("--density", type=float, default=None, help="obstacle density in [0, 0.9) (grid env)")
     a("--fixed-map", action="store_true", help="keep one map per agent across episodes (grid env)")
+    a(
+        "--egocentric",
+        action="store_true",
+        help="grid env: depth patch turned so the heading points up and goal (dx, dy) in the robot frame "
+        "(docs/grid_world.md, 'Egocentric observation'; not the default reading, docs/paper-notes.md)",
+    )
     a("--n-envs", type=int, default=1, help="envs per agent (1 = the paper's protocol)")
     a("--batch-size", type=int, default=64, help="mini-batch size B")
     a("--buffer", type=int, default=10_000, help="replay capacity")
@@ -195,6 +201,9 @@ def resolve(args: argparse.Namespace) -> argparse.Namespace:
         errors.append(f"--time-limit={args.time_limit} must be > 0 seconds")
     if not 0.0 <= args.density < 0.9:
         errors.append(f"--density={args.density} must be in [0, 0.9)")
+    args.egocentric = bool(getattr(args, "egocentric", False))  # absent from configs older than the flag
+    if args.egocentric and args.env != "grid":
+        errors.append(f"--egocentric is a Grid World option (--env grid), not --env {args.env}")
     if errors:
         raise SystemExit("train.py: invalid options:\n  " + "\n  ".join(errors))
     args.variant_list = variants
@@ -223,6 +232,7 @@ def make_env(args):
                 obstacle_density=args.density,
                 fixed_map=args.fixed_map,
                 max_steps=args.max_steps,
+                egocentric=args.egocentric,
             )
     else:
         from envs.lidar_nav import LidarNav

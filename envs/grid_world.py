@@ -76,6 +76,7 @@ class EnvParams:
     c_step: jax.Array  # f32, per non-terminal step penalty
     min_goal_distance: jax.Array  # f32, Euclidean start-goal distance (cells) of generated entries
     occlusion: jax.Array  # f32 0/1: 1 = cells hidden behind obstacles read 0 in the depth image
+    egocentric: jax.Array  # f32 0/1: 1 = image rotated so the heading points up, (dx, dy) in the robot frame
     bank: Bank
 
 
@@ -227,6 +228,7 @@ class GridWorld:
             max_attempts,
         )
         self._offsets, self._occluders, self._depth = _sensor_tables(view_size)
+        self._ego_tables = egocentric_tables(view_size)
         self._generate_bank_jit = jax.jit(self._generate_bank)
         self._optimal_steps_jit = jax.jit(
             jax.vmap(lambda o, s, g, h: bfs_cell_distances(o, s, h)[g[0], g[1]])
@@ -252,6 +254,7 @@ class GridWorld:
         c_step: float = 0.01,
         min_goal_distance: float | None = None,
         occlusion: bool = True,
+        egocentric: bool = False,
     ) -> dict:
         if reward_mode not in REWARD_MODES:
             raise ValueError(f"reward_mode must be one of {REWARD_MODES}, got {reward_mode!r}")
@@ -272,6 +275,9 @@ class GridWorld:
         min_goal_distance = self.size / 2 if min_goal_distance is None else float(min_goal_distance)
         if not 0.0 <= min_goal_distance <= limit:
             raise ValueError(f"min_goal_distance must be in [0, {limit:.3f}] for size {self.size}")
+        for name, value in (("occlusion", occlusion), ("egocentric", egocentric)):
+            if not isinstance(value, (bool, np.bool_)) and value not in (0, 1):
+                raise ValueError(f"{name} must be a bool (or 0 / 1), got {value!r}")
         f32 = lambda v: jnp.asarray(float(v), jnp.float32)
         return dict(
             obstacle_density=f32(density),
@@ -286,6 +292,7 @@ class GridWorld:
             c_step=f32(c_step),
             min_goal_distance=f32(min_goal_distance),
             occlusion=f32(bool(occlusion)),
+            egocentric=f32(bool(egocentric)),
         )
 
     def make_params(self, key: jax.Array | None = None, **overrides) -> EnvParams:
@@ -293,7 +300,7 @@ class GridWorld:
 
         Overrides: obstacle_density, fixed_map, max_steps, reward_mode ("shaped" | "sparse"), r_goal,
         r_collision, lambda1, lambda2, theta_max (degrees), c_step, min_goal_distance (default size / 2),
-        occlusion. Raises ValueError naming the field and its allowed range, before anything is traced.
+        occlusion, egocentric (docs/grid_world.md, "Egocentric observation"). Raises ValueError naming the field and its allowed range, before anything is traced.
         """
         fields = self._validated(**overrides)
         key = jax.random.key(0) if key is None else key
@@ -493,7 +500,11 @@ class GridWorld:
     # ----- observation -----------------------------------------------------------------------------------
     def get_obs(self, state: EnvState, params: EnvParams) -> dict:
         """{"image": f32[v, v, 2] top-down depth patch (ch 0 depth return, ch 1 seen free space), "vector":
-        f32[6] = [x, y, cos theta, sin theta, dx, dy], positions / displacements divided by size - 1}."""
+        f32[6] = [x, y, cos theta, sin theta, dx, dy], positions / displacements divided by size - 1}.
+
+        World-aligned by default. With `params.egocentric` on, the patch is permuted so the heading points up
+        (`egocentric_tables`: one static gather per heading) and (dx, dy) is rotated by -theta into the robot
+        frame (dx ahead, dy to the robot's right); x, y, cos, sin are unchanged."""
         v, s = self.view_size, self.size
         span = jnp.arange(-(v // 2), v // 2 + 1)
         r, c = state.pos[0] + span, state.pos[1] + span
@@ -506,23 +517,32 @@ class GridWorld:
         hidden = hidden & (params.occlusion > 0)
         depth = jnp.where(occ & ~hidden, jnp.asarray(self._depth), 0.0)
         free = (~occ & ~hidden).astype(jnp.float32)
-        image = jnp.stack([depth, free], axis=-1).reshape(v, v, 2)
+        image = jnp.stack([depth, free], axis=-1)  # f32[v * v, 2], world-aligned, row-major
+        ego = params.egocentric > 0
+        # Identity gather when off (bit for bit the world-aligned image); a permutation when on.
+        index = jnp.where(ego, jnp.asarray(self._ego_tables)[state.heading], jnp.arange(v * v))
+        image = image[index].reshape(v, v, 2)
         scale = 1.0 / (s - 1)
+        cos_sin = jnp.asarray(_HEADING_COS_SIN)[state.heading]
+        d = (state.goal - state.pos)[::-1].astype(jnp.float32) * scale  # (dx, dy) world frame
+        # Rotation by -theta: (dx cos + dy sin, -dx sin + dy cos), with the table's exact cos / sin.
+        d_robot = jnp.stack([d[0] * cos_sin[0] + d[1] * cos_sin[1], d[1] * cos_sin[0] - d[0] * cos_sin[1]])
         vector = jnp.concatenate(
-            [
-                state.pos[::-1].astype(jnp.float32) * scale,
-                jnp.asarray(_HEADING_COS_SIN)[state.heading],
-                (state.goal - state.pos)[::-1].astype(jnp.float32) * scale,
-            ]
+            [state.pos[::-1].astype(jnp.float32) * scale, cos_sin, jnp.where(ego, d_robot, d)]
         )
         return {"image": image, "vector": vector}
 
-    def obs_bounds(self) -> dict:
-        """Elementwise (low, high) of each observation leaf (for the gymnasium adapter)."""
+    def obs_bounds(self, egocentric: bool = False) -> dict:
+        """Elementwise (low, high) of each observation leaf (for the gymnasium adapter). A robot-frame (dx, dy)
+        reaches sqrt(2) in magnitude at the diagonal headings, hence the wider bound with `egocentric`."""
         v = self.view_size
+        d = math.sqrt(2.0) if egocentric else 1.0
         return {
             "image": (np.zeros((v, v, 2), np.float32), np.ones((v, v, 2), np.float32)),
-            "vector": (np.array([0, 0, -1, -1, -1, -1], np.float32), np.ones(6, np.float32)),
+            "vector": (
+                np.array([0, 0, -1, -1, -d, -d], np.float32),
+                np.array([1, 1, 1, 1, d, d], np.float32),
+            ),
         }
 
 
@@ -543,3 +563,35 @@ def _sensor_tables(view_size: int):
         occluders[line, k] = 1.0
     depth = 1.0 - np.linalg.norm(offsets, axis=1) / (r * math.sqrt(2.0) + 1.0)
     return offsets, occluders, depth.astype(np.float32)
+
+
+@functools.cache
+def egocentric_tables(view_size: int) -> np.ndarray:
+    """int32[8, V * V]: ego_image_flat = world_image_flat[table[heading]], the patch turned so the heading
+    points up (patch row -1, column 0 = straight ahead, column +1 = the robot's right).
+
+    Rule: "ring rotation". Cell (i, j) of the patch lies on the square ring k = max(|i|, |j|), which holds 8k
+    cells; listed clockwise (on screen, rows pointing down) from the corner (-k, -k), a rotation by
+    m * 45 degrees moves each cell m * k places along its ring. Heading h is m = (h - 6) mod 8 eighth-turns
+    clockwise of "up" (heading 6, DIRS[6] = (-1, 0)), so ego cell (i, j) reads the world cell m * k places
+    clockwise of it. Properties (tests/test_grid_world.py): for the axis headings (m even) it is exactly
+    np.rot90 of the patch; for every heading it is a permutation (no cell lost, none duplicated), and ego cell
+    (-k, 0) is world offset k * DIRS[h], the cell k forward moves would reach, likewise (0, k) is
+    k * DIRS[h + 2] (the robot's right). At the diagonal headings it keeps the chessboard distance of each
+    cell, not its Euclidean direction: the price of exactness on a square lattice (docs/grid_world.md)."""
+    r = view_size // 2
+    table = np.empty((NUM_HEADINGS, view_size, view_size), np.int32)
+    table[:, r, r] = r * view_size + r
+    for k in range(1, r + 1):
+        ring = (
+            [(-k, j) for j in range(-k, k)]
+            + [(i, k) for i in range(-k, k)]
+            + [(k, j) for j in range(k, -k, -1)]
+            + [(i, -k) for i in range(k, -k, -1)]
+        )
+        for h in range(NUM_HEADINGS):
+            m = (h - 6) % NUM_HEADINGS
+            for q, (i, j) in enumerate(ring):
+                wi, wj = ring[(q + m * k) % (8 * k)]
+                table[h, i + r, j + r] = (wi + r) * view_size + (wj + r)
+    return table.reshape(NUM_HEADINGS, view_size * view_size)

@@ -27,6 +27,7 @@ def test_smoke_run_writes_everything(full_run):
         assert (run_dir / f).exists(), f
     cfg = json.loads((run_dir / "config.json").read_text())
     assert cfg["provenance"]["git_commit"] and cfg["provenance"]["device"].startswith("cpu")
+    assert cfg["args"]["egocentric"] is False
     agents = json.loads((run_dir / "agents.json").read_text())
     assert [(a["variant"], a["reward_mode"]) for a in agents] == [("dqn", "sparse"), ("ss_per", "shaped")]
     m = np.load(run_dir / "metrics.npz")
@@ -84,6 +85,7 @@ def test_time_limit_cuts_short_and_still_reports(tmp_path):
         (["--episodes", "0"], "--episodes"),
         (["--grid-size", "3"], "--grid-size"),
         (["--time-limit", "0"], "--time-limit"),
+        (["--env", "lidar", "--egocentric"], "--egocentric"),
     ],
 )
 def test_bad_options_fail_before_compiling(argv, field, tmp_path):

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from envs.grid_world import DIRS, FORWARD, TURN_LEFT, TURN_RIGHT, GridWorld
+from envs.grid_world import DIRS, FORWARD, TURN_LEFT, TURN_RIGHT, GridWorld, egocentric_tables
 
 SIZE = 12
 D7 = 3 * math.sqrt(2.0) + 1.0  # depth normaliser of a 7x7 patch
@@ -259,6 +259,86 @@ def test_observation_hand_made(env, fns):
     img_c = np.asarray(fns["reset_to"](corner, 0)[0]["image"])
     np.testing.assert_allclose(img_c[2, 3, 0], 1 - 1 / D7, rtol=1e-6)  # off-map reads as an obstacle
     assert img_c[1, 3].sum() == 0  # and hides what lies beyond it
+
+
+# ----- egocentric observation (docs/grid_world.md, "Egocentric observation") ---------------------------
+def test_egocentric_tables_are_rot90_at_axis_headings_and_permutations():
+    world = np.arange(49).reshape(7, 7)
+    tables = egocentric_tables(7)
+    for h in range(8):
+        ego = world.ravel()[tables[h]].reshape(7, 7)
+        assert sorted(ego.ravel().tolist()) == list(range(49))  # a permutation: nothing lost or duplicated
+        for k in (1, 2, 3):  # ahead / right of the robot = k forward moves with heading h / h + 2
+            for (i, j), g in (((3 - k, 3), h), ((3, 3 + k), (h + 2) % 8)):
+                assert ego[i, j] == (3 + k * DIRS[g][0]) * 7 + 3 + k * DIRS[g][1]
+    for h, quarter_turns in ((6, 0), (0, 1), (2, 2), (4, 3)):  # heading 6 points up (-row) already
+        np.testing.assert_array_equal(world.ravel()[tables[h]].reshape(7, 7), np.rot90(world, quarter_turns))
+
+
+def test_default_obs_is_world_aligned_and_egocentric_off(env, fns, params):
+    assert float(params.egocentric) == 0.0
+    _, state = fns["reset_b"](jax.random.split(jax.random.key(3), 16), params)
+    world = jax.vmap(env.get_obs, in_axes=(0, None))(state, params)
+    ego = jax.vmap(env.get_obs, in_axes=(0, None))(state, params.replace(egocentric=jnp.float32(1)))
+    tables = egocentric_tables(7)
+    for b, h in enumerate(np.asarray(state.heading)):
+        flat = np.asarray(world["image"][b]).reshape(49, 2)
+        np.testing.assert_array_equal(np.asarray(ego["image"][b]).reshape(49, 2), flat[tables[h]])
+    np.testing.assert_array_equal(np.asarray(ego["vector"])[:, :4], np.asarray(world["vector"])[:, :4])
+
+
+@pytest.mark.parametrize("heading", range(8))
+def test_egocentric_obstacle_ahead_reads_in_the_ahead_cell(env, fns, heading):
+    obstacles = np.zeros((SIZE, SIZE), bool)
+    dr, dc = DIRS[heading]
+    obstacles[5 + 2 * dr, 5 + 2 * dc] = True  # two forward moves ahead of (5, 5)
+    p = one_episode_params(env, obstacles, (5, 5), heading, (10, 1 if dc > 0 else 10), egocentric=True)
+    img = np.asarray(fns["reset_to"](p, 0)[0]["image"])
+    d = 1 - math.hypot(2 * dr, 2 * dc) / D7
+    np.testing.assert_allclose(img[1, 3, 0], d, rtol=1e-6)  # depth return two cells straight "up"
+    assert img[2, 3, 1] == 1 and img[1, 3, 1] == 0  # free cell in front of it, the obstacle not free
+    assert img[0, 3].sum() == 0  # hidden behind it
+    assert (img[:, 3, 0] > 0).sum() == 1  # the only return in the ahead column (no map edge in view)
+
+
+@pytest.mark.parametrize(
+    "heading, goal, expected",
+    [
+        (0, (5, 9), (4, 0)),  # heading east, goal 4 east: 4 ahead
+        (2, (5, 9), (0, -4)),  # heading south (+row), goal 4 east: on the robot's left
+        (6, (5, 9), (0, 4)),  # heading north, goal 4 east: on the robot's right
+        (1, (8, 8), (3 * math.sqrt(2.0), 0)),  # heading south-east, goal on the diagonal: straight ahead
+        (3, (8, 8), (0, -3 * math.sqrt(2.0))),  # heading south-west: the same goal is on the left
+    ],
+)
+def test_egocentric_goal_vector_in_robot_frame(env, fns, heading, goal, expected):
+    empty = np.zeros((SIZE, SIZE), bool)
+    vec_w = np.asarray(fns["reset_to"](one_episode_params(env, empty, (5, 5), heading, goal), 0)[0]["vector"])
+    p = one_episode_params(env, empty, (5, 5), heading, goal, egocentric=True)
+    vec = np.asarray(fns["reset_to"](p, 0)[0]["vector"])
+    np.testing.assert_allclose(vec[4:], np.asarray(expected) / (SIZE - 1), atol=1e-6)
+    np.testing.assert_array_equal(vec[:4], vec_w[:4])  # x, y, cos, sin unchanged
+    np.testing.assert_allclose(vec_w[4:], [(goal[1] - 5) / 11, (goal[0] - 5) / 11], atol=1e-6)
+
+
+def test_egocentric_traced_vmap_mixes_on_and_off(env, fns, params):
+    both = jax.tree.map(lambda x: jnp.stack([x, x]), params).replace(egocentric=jnp.array([0.0, 1.0]))
+    key = jax.random.key(4)
+    obs, state = jax.jit(jax.vmap(env.reset, in_axes=(None, 0)))(key, both)
+    o_off, s_off = jax.jit(env.reset)(key, params)
+    o_on, _ = jax.jit(env.reset)(key, params.replace(egocentric=jnp.float32(1)))
+    for k in ("image", "vector"):
+        np.testing.assert_array_equal(np.asarray(obs[k][0]), np.asarray(o_off[k]))
+        np.testing.assert_array_equal(np.asarray(obs[k][1]), np.asarray(o_on[k]))
+    out = jax.jit(jax.vmap(env.step, in_axes=(None, 0, None, 0)))(key, state, jnp.int32(TURN_RIGHT), both)
+    h = (int(s_off.heading) + 1) % 8
+    world = np.asarray(out[0]["image"][0]).reshape(49, 2)
+    np.testing.assert_array_equal(
+        np.asarray(out[0]["image"][1]).reshape(49, 2), world[egocentric_tables(7)[h]]
+    )
+    assert out[0]["image"].shape == (2, 7, 7, 2)
+    with pytest.raises(ValueError, match="egocentric"):
+        env.make_params(egocentric=0.5)
 
 
 # ----- auto-reset, bank, fixed map, keys ------------------------------------------------------------------
