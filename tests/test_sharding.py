@@ -140,6 +140,6 @@ def test_sharded_equals_unsharded_on_4_cpu_devices(tmp_path):
         env=env,
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=1200,  # a hang guard, not a speed check: compiling under a loaded 2-core CI can take minutes
     )
     assert p.returncode == 0 and p.stdout.strip().endswith("OK"), p.stdout[-3000:] + p.stderr[-5000:]
