@@ -444,15 +444,14 @@ def run(argv=None) -> Path:
         done = sharding.to_host(trainer.is_done(state, hps, config))
         if done.all():
             break
-        if args.time_limit is not None and n_chunks > 0:  # at least one chunk, so there is a record
-            over = np.asarray(time.time() - t0 >= args.time_limit)
-            if jax.process_count() > 1:  # every process must take the same branch: process 0's clock decides
-                from jax.experimental import multihost_utils
-
-                over = multihost_utils.broadcast_one_to_all(over)
-            if bool(over):
-                cut_short = True
-                break
+        # At least one chunk, so there is a record; process 0's clock decides, so every process breaks together.
+        if (
+            args.time_limit is not None
+            and n_chunks > 0
+            and sharding.agree(time.time() - t0 >= args.time_limit)
+        ):
+            cut_short = True
+            break
         state = chunk(state, hps)
         n_chunks += 1
         m = host_metrics(state)
