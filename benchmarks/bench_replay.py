@@ -71,7 +71,15 @@ def timed(fn, carry, key, repeats: int) -> tuple[tuple[float, float, float], obj
 # ---------------------------------------------------------------- ours
 
 
-def ours_runner(batch: int, iters: int, method: str):
+def split_method(spec: str) -> tuple[str, str]:
+    """'race:none' -> ('race', 'none'): search method of `sample`, index of `init` (default 'tree')."""
+    method, _, index = spec.partition(":")
+    return method, index or "tree"
+
+
+def ours_runner(batch: int, iters: int, spec: str):
+    method, _ = split_method(spec)
+
     def step(carry, key):
         state, rp, acc = carry
         k1, k2 = jax.random.split(key)
@@ -87,9 +95,9 @@ def ours_runner(batch: int, iters: int, method: str):
     return run
 
 
-def ours_filled(key, example, capacity: int, rp):
+def ours_filled(key, example, capacity: int, rp, index: str = "tree"):
     k1, k2, k3 = jax.random.split(key, 3)
-    state = replay.init(example, capacity)
+    state = replay.init(example, capacity, index=index)
     fill = jax.jit(replay.add, donate_argnums=0)
     state = fill(state, random_batch(k1, example, capacity), jax.random.exponential(k2, (capacity,)), rp)
     update = jax.jit(replay.update_priorities, donate_argnums=0)
@@ -179,7 +187,13 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="timed runs per row (median reported)")
     ap.add_argument("--image", default="7,7,2", help="obs image shape (Grid World: view 7 -> 7,7,2)")
     ap.add_argument("--vector", type=int, default=6, help="obs vector size")
-    ap.add_argument("--methods", default="compare_all,scan", help="jnp.searchsorted methods; first is main")
+    ap.add_argument(
+        "--methods",
+        default="compare_all,scan",
+        help="search methods of replay.sample, ':none' for a buffer without block index "
+        "(e.g. compare_all,race,race:none); the first runs for every preset, the others for ss_per",
+    )
+    ap.add_argument("--race-max-capacity", type=int, default=100_000, help="race rows up to this capacity")
     ap.add_argument("--vmap-max-capacity", type=int, default=100_000, help="vmapped-presets row up to this")
     ap.add_argument("--no-flashbax", action="store_true", help="skip the flashbax rows")
     ap.add_argument("--out", default="bench_out", help="output directory")
@@ -217,19 +231,24 @@ def main() -> None:
         record(capacity, "uniform ring buffer", sec, "randint + gather")
         del storage
 
-        state = None
+        states = {}  # one filled buffer per index layout, reused by every preset
         for name, rp in replay.PRESETS.items():
-            state = ours_filled(key, example, capacity, rp) if state is None else state
-            for m_i, method in enumerate(methods):
+            for m_i, spec in enumerate(methods):
                 if m_i > 0 and name != "ss_per":
                     continue
-                run = jax.jit(ours_runner(B, T, method), donate_argnums=0)
+                method, index = split_method(spec)
+                if method == "race" and capacity > args.race_max_capacity:
+                    continue
+                if index not in states:
+                    states[index] = ours_filled(key, example, capacity, rp, index)
+                run = jax.jit(ours_runner(B, T, spec), donate_argnums=0)
                 sec, carry = timed(
-                    run, (state, jax.tree.map(jnp.copy, rp), jnp.float32(0)), key, args.repeats
+                    run, (states[index], jax.tree.map(jnp.copy, rp), jnp.float32(0)), key, args.repeats
                 )
-                state = carry[0]
-                record(capacity, f"ours {name}", sec, f"searchsorted {method}")
-        del state, carry
+                states[index] = carry[0]
+                note = f"searchsorted {method}" if method != "race" else "exponential race"
+                record(capacity, f"ours {name}", sec, note + ("" if index == "tree" else ", no block index"))
+        del states, carry
 
         if capacity <= args.vmap_max_capacity:
             names = list(replay.PRESETS)

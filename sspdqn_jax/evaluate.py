@@ -44,7 +44,9 @@ def make_evaluate(
     if n_episodes < 1 or max_steps < 1:
         raise ValueError(f"n_episodes={n_episodes} and max_steps={max_steps} must be >= 1")
     # Positions are only read when a path is recorded.
-    pos_fn = (position_fn or _default_position) if record_path else (lambda state: jnp.zeros((2,), jnp.float32))
+    pos_fn = (
+        (position_fn or _default_position) if record_path else (lambda state: jnp.zeros((2,), jnp.float32))
+    )
     has_bank = hasattr(env, "refresh_bank") and hasattr(env, "reset_to")
 
     def one_episode(params, env_params, i, key):

@@ -63,7 +63,8 @@ __all__ = [
 
 _FLAT, _FIXED, _DYNAMIC = RATIO_MODES["flat"], RATIO_MODES["fixed"], RATIO_MODES["dynamic"]
 _IS_OFF, _IS_TIER, _IS_GLOBAL = IS_MODES["off"], IS_MODES["tier"], IS_MODES["global"]
-_SEARCH_METHODS = ("scan", "scan_unrolled", "sort", "compare_all")
+_SEARCH_METHODS = ("scan", "scan_unrolled", "sort", "compare_all", "race")
+_INDEXES = ("tree", "none")
 
 
 @struct.dataclass
@@ -83,6 +84,9 @@ class ReplayState:
       count: i32[] number of valid slots, min(total added, C).
       max_priority: f32[] largest priority seen so far (initial priority of new transitions, step 4).
       tier_mean_td: f32[3] mean |delta| per tier over the last updated mini-batch (eq. 2 input).
+      index: static. "tree": block sums are kept (tree descent, any search method); "none": no block sums
+        (block_mass/block_count are empty, tier sums are reduced from `pa` when needed, writes are cheaper);
+        only `search_method="race"` can sample it. Made for accelerators at small capacity.
     """
 
     storage: Any
@@ -94,6 +98,7 @@ class ReplayState:
     count: jax.Array
     max_priority: jax.Array
     tier_mean_td: jax.Array
+    index: str = struct.field(pytree_node=False, default="tree")
 
 
 @struct.dataclass
@@ -115,14 +120,20 @@ def capacity_of(state: ReplayState) -> int:
     return int(jax.tree.leaves(state.storage)[0].shape[0])
 
 
-def init(example_transition: Any, capacity: int = 10_000, fanout: int | None = None) -> ReplayState:
+def init(
+    example_transition: Any, capacity: int = 10_000, fanout: int | None = None, index: str = "tree"
+) -> ReplayState:
     """Empty buffer for transitions shaped like `example_transition` (ONE transition, no batch axis).
 
     `fanout` k (static) defaults to the smallest k with k^4 >= capacity (10 at 10k, 32 at 1M): blocks hold
     k^2 slots, n_blocks = k * ceil(C / k^3), so every search level chooses among at most k children.
+    `index` (static): "tree" (default) keeps exact per-block sums for the tree descent; "none" keeps none
+    and samples only by `search_method="race"` (see `ReplayState.index`).
     """
     if not isinstance(capacity, int) or capacity < 1:
         raise ValueError(f"capacity must be an int >= 1, got {capacity!r}")
+    if index not in _INDEXES:
+        raise ValueError(f"index must be one of {_INDEXES}, got {index!r}")
     if fanout is None:
         fanout = max(2, math.ceil(capacity**0.25))
         while (fanout - 1) ** 4 >= capacity and fanout > 2:
@@ -142,12 +153,13 @@ def init(example_transition: Any, capacity: int = 10_000, fanout: int | None = N
         storage=storage,
         priority=jnp.zeros((n_blocks, block_size), jnp.float32),
         pa=jnp.zeros((NUM_TIERS, n_blocks, block_size), jnp.float32),
-        block_mass=jnp.zeros((NUM_TIERS, n_blocks), jnp.float32),
-        block_count=jnp.zeros((NUM_TIERS, n_blocks), jnp.int32),
+        block_mass=jnp.zeros((NUM_TIERS, n_blocks if index == "tree" else 0), jnp.float32),
+        block_count=jnp.zeros((NUM_TIERS, n_blocks if index == "tree" else 0), jnp.int32),
         insert_pos=jnp.zeros((), jnp.int32),
         count=jnp.zeros((), jnp.int32),
         max_priority=jnp.ones((), jnp.float32),
         tier_mean_td=jnp.ones((NUM_TIERS,), jnp.float32),
+        index=index,
     )
 
 
@@ -179,6 +191,8 @@ def _refresh_blocks(state: ReplayState, tiers: jax.Array, blocks: jax.Array) -> 
     reads fewer leaves then and keeps a big `add` within memory.
     """
     _, n_blocks, bs = state.pa.shape
+    if state.index == "none":
+        return state
     if blocks.shape[0] >= NUM_TIERS * n_blocks:
         return state.replace(
             block_mass=jnp.sum(state.pa, axis=-1), block_count=jnp.sum(state.pa > 0, axis=-1, dtype=jnp.int32)
@@ -289,11 +303,15 @@ def update_priorities(
 
 def tier_sizes(state: ReplayState) -> jax.Array:
     """i32[3] number of stored transitions in tiers H, M, L."""
+    if state.index == "none":
+        return jnp.sum(state.pa > 0, axis=(1, 2), dtype=jnp.int32)
     return jnp.sum(state.block_count, axis=1)
 
 
 def tier_masses(state: ReplayState) -> jax.Array:
     """f32[3] sum of p^alpha over each tier."""
+    if state.index == "none":
+        return jnp.sum(state.pa, axis=(1, 2))
     return jnp.sum(state.block_mass, axis=1)
 
 
@@ -424,11 +442,16 @@ def sample(
         raise ValueError(f"batch_size must be an int in [1, capacity={cap}], got {batch_size!r}")
     if search_method not in _SEARCH_METHODS:
         raise ValueError(f"search_method must be one of {_SEARCH_METHODS}, got {search_method!r}")
+    if search_method == "race":
+        return _sample_race(key, state, batch_size, params)
+    if state.index == "none":
+        raise ValueError(
+            f'a buffer made with index="none" samples only with search_method="race", got {search_method!r}'
+        )
     n_blocks, bs = state.priority.shape
     k = math.isqrt(bs)
     u = jax.random.uniform(key, (5, batch_size))  # tier (flat mode), group, block, sub-block, slot
-    mass, sizes = tier_masses(state), tier_sizes(state)
-    total = jnp.sum(mass)
+    mass = tier_masses(state)
     q = tier_quotas(tier_ratios(state, params), batch_size)
     flat = params.ratio_mode == _FLAT
 
@@ -450,8 +473,16 @@ def sample(
     pos = _choose(leaves, u[4], search_method)
     indices = blocks * bs + sub * k + pos
     pa_i = jnp.take_along_axis(leaves, pos[:, None], axis=1)[:, 0]
-    ok = pa_i > 0
 
+    return _finish(state, params, batch_size, q, tiers, indices, pa_i)
+
+
+def _finish(state, params, batch_size, q, tiers, indices, pa_i) -> Sample:
+    """Importance weights and the gathered transitions of a drawn batch (shared by both samplers)."""
+    mass, sizes = tier_masses(state), tier_sizes(state)
+    total = jnp.sum(mass)
+    flat = params.ratio_mode == _FLAT
+    ok = pa_i > 0
     # Importance weights. Eq. (5): N = size of the draw's group (tier, or whole buffer when flat),
     # P(i) = p_i^alpha / group mass. Global: N = buffer size, P(i) = true marginal probability per draw.
     m_t = mass[tiers]
@@ -467,3 +498,33 @@ def sample(
 
     transitions = jax.tree.map(lambda x: x[indices], state.storage)
     return Sample(transitions=transitions, indices=indices, weights=w.astype(jnp.float32), tiers=tiers)
+
+
+def _sample_race(key: jax.Array, state: ReplayState, batch_size: int, params: ReplayParams) -> Sample:
+    """The same law as the tree descent, drawn by an exponential race over the whole buffer.
+
+    Draw b of tier t wins slot argmax_i log(pa_i) - log(E_bi) over the slots of tier t (every valid slot in
+    flat mode), E_bi ~ Exp(1) i.i.d.: the winner is i with probability pa_i / sum_{tier} pa exactly (the
+    Gumbel-max trick), with only relative rounding (no ulp-of-the-total error as in a global cumsum). It is
+    O(B C) work but a single fused pass with no sequential levels, meant for accelerators at small C
+    (10k: 64 x 10k scores per batch). E = -log1p(-v) with v built from 32 random bits, so small E (the
+    winners) keep full relative precision down to 2^-33.
+    """
+    n_blocks, bs = state.priority.shape
+    pa = state.pa.reshape(NUM_TIERS, n_blocks * bs)
+    q = tier_quotas(tier_ratios(state, params), batch_size)
+    flat = params.ratio_mode == _FLAT
+    draw = jnp.arange(batch_size)
+    strat_tier = (draw >= q[0]).astype(jnp.int32) + (draw >= q[0] + q[1]).astype(jnp.int32)
+    # Mass row each draw competes over: its tier's row, or the sum of the three (one is non-zero) if flat.
+    use = flat | (strat_tier[:, None] == jnp.arange(NUM_TIERS))  # [B, 3]
+    row = sum(jnp.where(use[:, t, None], pa[t][None, :], 0.0) for t in range(NUM_TIERS))  # [B, P]
+    bits = jax.random.bits(key, row.shape, jnp.uint32)
+    v = (bits.astype(jnp.float32) + 0.5) * jnp.float32(2.0**-32)
+    score = jnp.where(row > 0, jnp.log(row) - jnp.log(-jnp.log1p(-v)), -jnp.inf)
+    indices = jnp.argmax(score, axis=1).astype(jnp.int32)
+    column = pa[:, indices]  # [3, B]
+    pa_i = jnp.sum(column, axis=0)
+    slot_tier = jnp.argmax(column > 0, axis=0).astype(jnp.int32)
+    tiers = jnp.where(flat, slot_tier, strat_tier)
+    return _finish(state, params, batch_size, q, tiers, indices, pa_i)

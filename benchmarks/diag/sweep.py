@@ -33,7 +33,9 @@ ap.add_argument("--seeds", type=int, default=2)
 ap.add_argument("--learning-starts", type=int, default=1000)
 ap.add_argument("--chunk", type=int, default=500)
 ap.add_argument("--eval-episodes", type=int, default=200)
-ap.add_argument("--loss", choices=["mse", "huber"], default="mse", help="diagnostic only (paper: eq. 8 = mse)")
+ap.add_argument(
+    "--loss", choices=["mse", "huber"], default="mse", help="diagnostic only (paper: eq. 8 = mse)"
+)
 ap.add_argument("--clip", type=float, default=0.0, help="global grad-norm clip, 0 = none (paper: none)")
 ap.add_argument("--out", default="diag.json")
 a = ap.parse_args()
@@ -46,16 +48,29 @@ if a.clip > 0:
     def clipped_adam(learning_rate):
         return optax.chain(optax.clip_by_global_norm(a.clip), base_adam(learning_rate))
 
-    trainer.optax = type("O", (), {**{k: getattr(optax, k) for k in dir(optax) if not k.startswith("__")},
-                                   "adam": staticmethod(clipped_adam)})
+    trainer.optax = type(
+        "O",
+        (),
+        {
+            **{k: getattr(optax, k) for k in dir(optax) if not k.startswith("__")},
+            "adam": staticmethod(clipped_adam),
+        },
+    )
 
 env = GridWorld(size=a.size)
-combos = list(itertools.product(
-    [tuple(x.split(":")) for x in a.agents.split(",")], [float(x) for x in a.lrs.split(",")],
-    a.maps.split(","), range(a.seeds)))
+combos = list(
+    itertools.product(
+        [tuple(x.split(":")) for x in a.agents.split(",")],
+        [float(x) for x in a.lrs.split(",")],
+        a.maps.split(","),
+        range(a.seeds),
+    )
+)
 labels, hps, keys = [], [], []
 for (variant, mode), lr, mp, seed in combos:
-    ep = env.make_params(reward_mode=mode, obstacle_density=a.density, max_steps=a.max_steps, fixed_map=mp == "fixed")
+    ep = env.make_params(
+        reward_mode=mode, obstacle_density=a.density, max_steps=a.max_steps, fixed_map=mp == "fixed"
+    )
     hps.append(trainer.make_hparams(replay.PRESETS[variant], ep, lr=lr))
     keys.append(jax.random.key(seed))
     labels.append(dict(variant=variant, reward=mode, lr=lr, map=mp, seed=seed))
@@ -63,9 +78,25 @@ hps, keys = trainer.stack(hps), jnp.stack(keys)
 cfg = trainer.TrainConfig(n_episodes=a.episodes, learning_starts=a.learning_starts, chunk_steps=a.chunk)
 tr = trainer.make_train(env, cfg, jax.tree.map(lambda x: x[0], hps.env))
 init, chunk = jax.jit(jax.vmap(tr.init)), jax.jit(jax.vmap(tr.run_chunk))
-evaluate = make_evaluate(env, tr.network, a.eval_episodes, a.max_steps, record_path=True, position_fn=lambda s: jnp.stack([s.pos[0], s.pos[1], s.heading]).astype(jnp.float32))
+evaluate = make_evaluate(
+    env,
+    tr.network,
+    a.eval_episodes,
+    a.max_steps,
+    record_path=True,
+    position_fn=lambda s: jnp.stack([s.pos[0], s.pos[1], s.heading]).astype(jnp.float32),
+)
 ev_all = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))
-qstart = jax.jit(jax.vmap(lambda p, e: jax.vmap(lambda i: tr.network.apply(p, env.reset_to(env.refresh_bank(jax.random.split(jax.random.key(10_000))[0], e), i)[0]))(jnp.arange(a.eval_episodes)), in_axes=(0, 0)))
+qstart = jax.jit(
+    jax.vmap(
+        lambda p, e: jax.vmap(
+            lambda i: tr.network.apply(
+                p, env.reset_to(env.refresh_bank(jax.random.split(jax.random.key(10_000))[0], e), i)[0]
+            )
+        )(jnp.arange(a.eval_episodes)),
+        in_axes=(0, 0),
+    )
+)
 milestones = sorted(int(x) for x in a.evals.split(","))
 s = init(hps, keys)
 t0, records = time.time(), []
@@ -84,20 +115,40 @@ while milestones:
             alive = np.isfinite(path[:, 1:, 0])
             moved = np.any(path[:, 1:, :2] != path[:, :-1, :2], axis=-1) & alive
             turn_frac = 1.0 - moved.sum() / max(alive.sum(), 1)
-            n = int(m.written[i].sum()); lo = max(0, n - 100)
-            records.append(dict(**lab, at_episode=at, episodes_done=n, env_steps=int(m.env_steps[i][n - 1]),
-                greedy_success=sm["success_rate"], greedy_collision=sm["collision_rate"],
-                greedy_timeout=1 - sm["success_rate"] - sm["collision_rate"], greedy_turn_frac=float(turn_frac),
-                spl=sm["spl"], train_success_100=float(m.success[i][lo:n].mean()),
-                train_collision_100=float(m.collision[i][lo:n].mean()), eps=float(m.epsilon[i][n - 1]),
-                loss_100=float(np.nanmean(m.mean_loss[i][lo:n])), q_mean=float(q[i].mean()),
-                q_absmax=float(np.abs(q[i]).max()), q_argmax_turn=float((q[i].argmax(-1) != 0).mean()),
-                nonfinite=bool(s.nonfinite[i])))
+            n = int(m.written[i].sum())
+            lo = max(0, n - 100)
+            records.append(
+                dict(
+                    **lab,
+                    at_episode=at,
+                    episodes_done=n,
+                    env_steps=int(m.env_steps[i][n - 1]),
+                    greedy_success=sm["success_rate"],
+                    greedy_collision=sm["collision_rate"],
+                    greedy_timeout=1 - sm["success_rate"] - sm["collision_rate"],
+                    greedy_turn_frac=float(turn_frac),
+                    spl=sm["spl"],
+                    train_success_100=float(m.success[i][lo:n].mean()),
+                    train_collision_100=float(m.collision[i][lo:n].mean()),
+                    eps=float(m.epsilon[i][n - 1]),
+                    loss_100=float(np.nanmean(m.mean_loss[i][lo:n])),
+                    q_mean=float(q[i].mean()),
+                    q_absmax=float(np.abs(q[i]).max()),
+                    q_argmax_turn=float((q[i].argmax(-1) != 0).mean()),
+                    nonfinite=bool(s.nonfinite[i]),
+                )
+            )
         print(f"eval at {at} ({time.time() - t0:.0f}s)", flush=True)
-        for r in records[-len(labels):]:
-            print(f"  {r['variant']:6s} {r['reward']:6s} lr {r['lr']:.0e} {r['map']:6s} s{r['seed']} steps {r['env_steps']:7d} "
-                  f"eps {r['eps']:.3f} train_succ {r['train_success_100']:.2f} greedy succ {r['greedy_success']:.3f} "
-                  f"coll {r['greedy_collision']:.3f} tout {r['greedy_timeout']:.3f} turn {r['greedy_turn_frac']:.2f} "
-                  f"loss {r['loss_100']:.3f} Qmean {r['q_mean']:.2f} |Q|max {r['q_absmax']:.1f}", flush=True)
-json.dump(dict(args=vars(a), device=str(jax.devices()[0]), seconds=time.time() - t0, records=records),
-          open(a.out, "w"), indent=1)
+        for r in records[-len(labels) :]:
+            print(
+                f"  {r['variant']:6s} {r['reward']:6s} lr {r['lr']:.0e} {r['map']:6s} s{r['seed']} steps {r['env_steps']:7d} "
+                f"eps {r['eps']:.3f} train_succ {r['train_success_100']:.2f} greedy succ {r['greedy_success']:.3f} "
+                f"coll {r['greedy_collision']:.3f} tout {r['greedy_timeout']:.3f} turn {r['greedy_turn_frac']:.2f} "
+                f"loss {r['loss_100']:.3f} Qmean {r['q_mean']:.2f} |Q|max {r['q_absmax']:.1f}",
+                flush=True,
+            )
+json.dump(
+    dict(args=vars(a), device=str(jax.devices()[0]), seconds=time.time() - t0, records=records),
+    open(a.out, "w"),
+    indent=1,
+)
