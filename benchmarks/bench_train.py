@@ -110,6 +110,7 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=500, help="env steps per timed chunk")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--ratio-agents", type=int, default=20, help="agents for the SS-PER vs uniform-DQN ratio")
+    p.add_argument("--race", action="store_true", help="also time SS-PER with replay_impl=stratified_race")
     p.add_argument("--table3", action="store_true", help="also time Table 3's grid end to end")
     p.add_argument("--table3-episodes", type=int, default=1000)
     p.add_argument("--out", default="benchmarks/out")
@@ -135,6 +136,11 @@ def main(argv=None):
     dq, _, _ = time_chunks(env, params_for, args.ratio_agents, args.steps, args.repeats, ("dqn",), "uniform")
     ratio = dict(agents=args.ratio_agents, ss_per_us=ss["us_per_step"], uniform_dqn_us=dq["us_per_step"],
                  ratio=ss["us_per_step"] / dq["us_per_step"])  # fmt: skip
+    if args.race:  # the same SS-PER step with the exponential-race sampler (replay_impl="stratified_race")
+        sr, _, _ = time_chunks(
+            env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), "stratified_race"
+        )
+        ratio.update(ss_per_race_us=sr["us_per_step"], race_ratio=sr["us_per_step"] / dq["us_per_step"])
     print(json.dumps(ratio), flush=True)
     obs0, _ = env.reset(jax.random.key(0), params_for("shaped"))
     params0 = jax.tree.map(lambda x: x[0], state.params)
@@ -160,6 +166,14 @@ def main(argv=None):
         f"SS-PER train step vs uniform-buffer DQN step ({ratio['agents']} agents): {ratio['ss_per_us']:.0f} us vs "
         f"{ratio['uniform_dqn_us']:.0f} us per step = **{ratio['ratio']:.2f}x**",
         "",
+        *(
+            [
+                f"... with the race sampler (stratified_race): {ratio['ss_per_race_us']:.0f} us = **{ratio['race_ratio']:.2f}x**",
+                "",
+            ]
+            if args.race
+            else []
+        ),
         f"Decision latency (jitted greedy action, batch 1, dispatch included): **{latency:.3f} ms**",
     ]
     if t3:

@@ -12,6 +12,8 @@ is one compiled program. The library never branches on a variant's name.
 """
 
 import dataclasses
+import functools
+import types
 from typing import Any, NamedTuple
 
 import jax
@@ -53,8 +55,11 @@ class TrainConfig:
     refresh_bank: bool = True
     """Regenerate the env's map bank (if it has one) at the start of every chunk."""
     replay_impl: str = "stratified"
-    """"stratified" (replay.py: every variant) or "uniform" (replay_uniform.py: a plain uniform buffer, the
-    baseline for measuring what stratification and prioritization cost; only the dqn preset is meaningful)."""
+    """"stratified" (replay.py: every variant, tree descent over exact block sums), "stratified_race"
+    (replay.py, the same law drawn by an exponential race over the whole buffer with no block index: fewer,
+    wider kernels, for accelerators at small capacity) or "uniform" (replay_uniform.py: a plain uniform
+    buffer, the baseline for measuring what stratification and prioritization cost; only the dqn preset is
+    meaningful)."""
 
     def __post_init__(self):
         _check_int("n_episodes", self.n_episodes, 1)
@@ -77,8 +82,27 @@ class TrainConfig:
             raise ValueError(f"eps_end={self.eps_end} must be <= eps_start={self.eps_start}")
         if self.eps_decay == 0.0:
             raise ValueError("eps_decay must be in (0, 1]")
-        if self.replay_impl not in ("stratified", "uniform"):
-            raise ValueError(f"replay_impl={self.replay_impl!r} must be 'stratified' or 'uniform'")
+        if self.replay_impl not in REPLAY_IMPLS:
+            raise ValueError(f"replay_impl={self.replay_impl!r} must be one of {REPLAY_IMPLS}")
+
+
+REPLAY_IMPLS = ("stratified", "stratified_race", "uniform")
+
+
+def _replay_module(impl: str):
+    """The buffer functions (init, add, sample, update_priorities, tier_sizes, tier_ratios) of an impl."""
+    if impl == "uniform":
+        return replay_uniform
+    if impl == "stratified":
+        return replay
+    return types.SimpleNamespace(
+        init=functools.partial(replay.init, index="none"),
+        add=replay.add,
+        sample=functools.partial(replay.sample, search_method="race"),
+        update_priorities=replay.update_priorities,
+        tier_sizes=replay.tier_sizes,
+        tier_ratios=replay.tier_ratios,
+    )
 
 
 def _check_int(name: str, v: Any, lo: int, lo_name: str | None = None) -> None:
@@ -237,7 +261,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         terminated=jnp.zeros((), bool),
     )
     has_bank = hasattr(env, "refresh_bank")
-    rb = replay_uniform if config.replay_impl == "uniform" else replay
+    rb = _replay_module(config.replay_impl)
     env_reset = jax.vmap(env.reset, in_axes=(0, None))
     env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     q_apply = network.apply

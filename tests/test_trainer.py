@@ -1,3 +1,5 @@
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -184,3 +186,27 @@ def test_ss_per_learns_an_easy_map():
     ev = jax.jit(make_evaluate(env, tr.network, 200, 20))(s.params, s.env_params, jax.random.key(7))
     summary = summarize_eval(jax.device_get(ev))
     assert summary["success_rate"] >= 0.9, summary
+
+
+def test_race_replay_impl_same_buffer_before_learning_then_learns():
+    # stratified_race changes only how batches are drawn: before the first update both impls store the same
+    # transitions with the same tiers; afterwards the race trainer updates and its losses are finite.
+    with pytest.raises(ValueError, match="replay_impl"):
+        trainer.TrainConfig(replay_impl="race")
+    hp = _hp()
+    out = {}
+    for impl in ("stratified", "stratified_race"):
+        cfg = dataclasses.replace(CFG, chunk_steps=30, replay_impl=impl)
+        t = trainer.make_train(ENV, cfg, hp.env)
+        s = jax.jit(t.run_chunk)(jax.jit(t.init)(hp, jax.random.key(3)), hp)
+        out[impl] = (t, s)
+    (_, a), (t_race, b) = out["stratified"], out["stratified_race"]
+    assert b.buffer.index == "none" and a.buffer.index == "tree"
+    assert int(a.n_updates) == int(b.n_updates) == 0
+    np.testing.assert_array_equal(a.buffer.pa, b.buffer.pa)
+    np.testing.assert_array_equal(a.buffer.storage.reward, b.buffer.storage.reward)
+    b = jax.jit(t_race.run_chunk)(b, hp)
+    assert int(b.n_updates) > 0
+    assert not bool(b.nonfinite)
+    loss = np.asarray(b.metrics.mean_loss)[np.asarray(b.metrics.written)]
+    assert np.all(np.isfinite(loss[-3:]))
