@@ -4,8 +4,9 @@
 #   STAGE=grid   bash benchmarks/gpu_paper_runs.sh   # Grid World: factorial x 5 seeds, paper assignment x 20 seeds,
 #                                                    # fixed map, egocentric observation (four processes)
 #   STAGE=lidar20 bash benchmarks/gpu_paper_runs.sh  # Gazebo rows with 20 seeds, every variant shaped (fair comparison)
+#   STAGE=bench  bash benchmarks/gpu_paper_runs.sh   # replay + train-step timings alone, then the lidar20 runs
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
-# REPLAY=1 then times the replay buffer of this tree and of ./new (another copy of the package) side by side.
+# STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
 set -uo pipefail
 export PYTHONUNBUFFERED=1
@@ -30,14 +31,25 @@ case $STAGE in
     go paper-lidar-static-20seeds --preset paper --env lidar --scenario static --reward-modes shaped --seeds 20 &
     go paper-lidar-dynamic-20seeds --preset paper --env lidar --scenario dynamic --reward-modes shaped --seeds 20 &
     wait ;;
+  bench)
+    # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
+    unset XLA_PYTHON_CLIENT_MEM_FRACTION
+    Q=$R/bench; mkdir -p $Q
+    timeout 200 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 5 \
+      --methods compare_all,race,race:none,scan_unrolled --out $Q/replay > $Q/replay.log 2>&1; echo "replay rc=$?"
+    if [ -d alt ]; then  # another version of the package (e.g. git archive 11eae44) timed on the same machine
+      (cd alt && PYTHONPATH=/tmp/site:$PWD timeout 90 python benchmarks/bench_replay.py --capacities 10000,1000000 \
+        --batch 64 --iters 200 --repeats 5 --methods compare_all --no-flashbax --vmap-max-capacity 0 \
+        --out $Q/replay-alt > $Q/replay-alt.log 2>&1); echo "replay alt rc=$?"
+    fi
+    timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
+      --race --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
+    tail -n 40 $Q/*.log
+    export XLA_PYTHON_CLIENT_MEM_FRACTION=0.3
+    go paper-lidar-static-20seeds --preset paper --env lidar --scenario static --reward-modes shaped --seeds 20 &
+    go paper-lidar-dynamic-20seeds --preset paper --env lidar --scenario dynamic --reward-modes shaped --seeds 20 &
+    wait ;;
 esac
 rm -rf $R/*/checkpoints
 tar czf $OUT/runs-$STAGE.tgz -C $R .
-if [ "${REPLAY:-0}" = 1 ]; then
-  unset XLA_PYTHON_CLIENT_MEM_FRACTION
-  Q=/tmp/replay; mkdir -p $Q
-  timeout 90 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --methods compare_all --out $Q/old > $Q/old.log 2>&1; echo "replay old rc=$?"
-  PYTHONPATH=/tmp/site:$PWD/new timeout 90 python new/benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --methods compare_all --out $Q/new > $Q/new.log 2>&1; echo "replay new rc=$?"
-  tar czf $OUT/replay.tgz -C $Q .
-fi
 ls -la $OUT
