@@ -89,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
     a("--n-envs", type=int, default=1, help="envs per agent (1 = the paper's protocol)")
     a("--batch-size", type=int, default=64, help="mini-batch size B")
     a("--buffer", type=int, default=10_000, help="replay capacity")
+    a(
+        "--sampler",
+        choices=["tree", "race"],
+        default="tree",
+        help="how the replay draws batches (same law): 'tree' descends exact block sums (cheap on CPU); 'race' "
+        "runs an exponential race over the whole buffer (one wide pass, for GPUs; docs/replay.md)",
+    )
     a("--learning-starts", type=int, default=None, help="transitions stored before the first update")
     a("--lr", type=float, default=1e-3, help="Adam learning rate")
     a("--gamma", type=float, default=0.99, help="discount factor")
@@ -351,6 +358,7 @@ def run(argv=None) -> Path:
         n_envs=args.n_envs,
         chunk_steps=args.chunk_steps,
         eps_decay=args.eps_decay,
+        replay_impl="stratified_race" if getattr(args, "sampler", "tree") == "race" else "stratified",
     )
     env_params = {m: params_for(m) for m in {lab["reward_mode"] for lab in labels}}
     hps = trainer.stack(
