@@ -5,6 +5,7 @@
 #                                                    # fixed map, egocentric observation (four processes)
 #   STAGE=lidar20 bash benchmarks/gpu_paper_runs.sh  # Gazebo rows with 20 seeds, every variant shaped (fair comparison)
 #   STAGE=bench  bash benchmarks/gpu_paper_runs.sh   # replay + train-step timings alone, then the lidar20 runs
+#   STAGE=combo  bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial, 20 seeds, egocentric
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -30,6 +31,23 @@ case $STAGE in
   lidar20)
     go paper-lidar-static-20seeds --preset paper --env lidar --scenario static --reward-modes shaped --seeds 20 &
     go paper-lidar-dynamic-20seeds --preset paper --env lidar --scenario dynamic --reward-modes shaped --seeds 20 &
+    wait ;;
+  combo)
+    # One call when device time is short: replay timings alone first, then three grid runs concurrently.
+    unset XLA_PYTHON_CLIENT_MEM_FRACTION
+    Q=$R/bench; mkdir -p $Q
+    timeout 150 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 5 \
+      --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1; echo "replay rc=$?"
+    if [ -d alt ]; then
+      (cd alt && PYTHONPATH=/tmp/site:$PWD timeout 60 python benchmarks/bench_replay.py --capacities 10000 \
+        --batch 64 --iters 200 --repeats 5 --methods compare_all --no-flashbax --vmap-max-capacity 0 \
+        --out $Q/replay-alt > $Q/replay-alt.log 2>&1); echo "replay alt rc=$?"
+    fi
+    grep "C=" $Q/*.log
+    export XLA_PYTHON_CLIENT_MEM_FRACTION=0.25
+    go paper-grid --preset paper --env grid &
+    go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
+    go paper-grid-egocentric --preset paper --env grid --egocentric &
     wait ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
