@@ -6,6 +6,7 @@
 #   STAGE=lidar20 bash benchmarks/gpu_paper_runs.sh  # Gazebo rows with 20 seeds, every variant shaped (fair comparison)
 #   STAGE=bench  bash benchmarks/gpu_paper_runs.sh   # replay + train-step timings alone, then the lidar20 runs
 #   STAGE=combo  bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial, 20 seeds, egocentric
+#   STAGE=combo2 bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial and 20 seeds
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -48,6 +49,17 @@ case $STAGE in
     go paper-grid --preset paper --env grid &
     go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
     go paper-grid-egocentric --preset paper --env grid --egocentric &
+    wait ;;
+  combo2)
+    # The same with less device time left: replay timings, then the grid factorial and the 20-seed run.
+    unset XLA_PYTHON_CLIENT_MEM_FRACTION
+    Q=$R/bench; mkdir -p $Q
+    timeout 120 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 3 \
+      --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1; echo "replay rc=$?"
+    grep "C=" $Q/*.log
+    export XLA_PYTHON_CLIENT_MEM_FRACTION=0.4
+    go paper-grid --preset paper --env grid &
+    go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
     wait ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
