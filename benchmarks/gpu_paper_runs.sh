@@ -7,6 +7,7 @@
 #   STAGE=bench  bash benchmarks/gpu_paper_runs.sh   # replay + train-step timings alone, then the lidar20 runs
 #   STAGE=combo  bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial, 20 seeds, egocentric
 #   STAGE=combo2 bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial and 20 seeds
+#   STAGE=combo3 bash benchmarks/gpu_paper_runs.sh   # replay timings, then the grid factorial alone
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -61,6 +62,15 @@ case $STAGE in
     go paper-grid --preset paper --env grid &
     go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
     wait ;;
+  combo3)
+    # Least device time: replay timings, then the grid factorial alone.
+    unset XLA_PYTHON_CLIENT_MEM_FRACTION
+    Q=$R/bench; mkdir -p $Q
+    timeout 110 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 3 \
+      --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1; echo "replay rc=$?"
+    grep "C=" $Q/*.log
+    go paper-grid --preset paper --env grid
+    ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
     unset XLA_PYTHON_CLIENT_MEM_FRACTION
