@@ -8,6 +8,7 @@
 #   STAGE=combo  bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial, 20 seeds, egocentric
 #   STAGE=combo2 bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial and 20 seeds
 #   STAGE=combo3 bash benchmarks/gpu_paper_runs.sh   # replay timings, then the grid factorial alone
+#   STAGE=replay bash benchmarks/gpu_paper_runs.sh   # replay timings only
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -70,6 +71,12 @@ case $STAGE in
       --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1; echo "replay rc=$?"
     grep "C=" $Q/*.log
     go paper-grid --preset paper --env grid
+    ;;
+  replay)
+    # Replay timings only (ours incl. the race sampler, uniform, flashbax), for the last minutes of device time.
+    Q=$R/bench; mkdir -p $Q
+    timeout ${T} python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 3 \
+      --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay 2>&1 | tee $Q/replay.log | grep "C="
     ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
