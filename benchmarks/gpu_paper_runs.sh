@@ -75,7 +75,7 @@ case $STAGE in
   replay)
     # Replay timings only (ours incl. the race sampler, uniform, flashbax), for the last minutes of device time.
     Q=$R/bench; mkdir -p $Q
-    timeout ${T} python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 3 \
+    timeout ${T} python benchmarks/bench_replay.py --capacities ${CAPS:-10000} --batch 64 --iters 200 --repeats 3 \
       --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay 2>&1 | tee $Q/replay.log | grep "C="
     ;;
   bench)
