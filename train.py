@@ -52,6 +52,20 @@ PAPER = dict(
 )
 
 
+def preset_params(variant: str, is_weights: str = "tier"):
+    """The variant's ReplayParams; with is_weights="global" the variants that correct by IS (per, ss_per) use
+    each slot's true marginal probability instead of eq. (5)'s per-tier one (docs/replay.md); others unchanged."""
+    import jax.numpy as jnp
+
+    from sspdqn_jax import replay
+
+    rp = replay.PRESETS[variant]
+    if is_weights == "global":
+        on = rp.is_mode != replay.IS_MODES["off"]
+        rp = rp.replace(is_mode=jnp.where(on, replay.IS_MODES["global"], rp.is_mode).astype(rp.is_mode.dtype))
+    return rp
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
@@ -95,6 +109,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="tree",
         help="how the replay draws batches (same law): 'tree' descends exact block sums (cheap on CPU); 'race' "
         "runs an exponential race over the whole buffer (one wide pass, for GPUs; docs/replay.md)",
+    )
+    a(
+        "--is-weights",
+        choices=["tier", "global"],
+        default="tier",
+        help="importance weights of the IS variants (per, ss_per): 'tier' = eq. (5) as the paper states it "
+        "(N = tier size); 'global' = each slot's true marginal probability (an ablation beyond the paper)",
     )
     a("--learning-starts", type=int, default=None, help="transitions stored before the first update")
     a("--lr", type=float, default=1e-3, help="Adam learning rate")
@@ -326,7 +347,7 @@ def run(argv=None) -> Path:
     import jax.numpy as jnp
     import numpy as np
 
-    from sspdqn_jax import replay, report, sharding, trainer
+    from sspdqn_jax import report, sharding, trainer
     from sspdqn_jax.evaluate import decision_latency_ms, make_evaluate
 
     main = sharding.is_main()
@@ -364,7 +385,10 @@ def run(argv=None) -> Path:
     hps = trainer.stack(
         [
             trainer.make_hparams(
-                replay.PRESETS[lab["variant"]], env_params[lab["reward_mode"]], args.lr, args.gamma
+                preset_params(lab["variant"], getattr(args, "is_weights", "tier")),
+                env_params[lab["reward_mode"]],
+                args.lr,
+                args.gamma,
             )
             for lab in labels
         ]

@@ -9,6 +9,7 @@
 #   STAGE=combo2 bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial and 20 seeds
 #   STAGE=combo3 bash benchmarks/gpu_paper_runs.sh   # replay timings, then the grid factorial alone
 #   STAGE=replay bash benchmarks/gpu_paper_runs.sh   # replay timings only
+#   STAGE=gis    bash benchmarks/gpu_paper_runs.sh   # lidar SS-PER-DQN with global IS weights (ablation)
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -78,6 +79,11 @@ case $STAGE in
     timeout ${T} python benchmarks/bench_replay.py --capacities ${CAPS:-10000} --batch 64 --iters 200 --repeats 3 \
       --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay 2>&1 | tee $Q/replay.log | grep "C="
     ;;
+  gis)
+    # The global-IS ablation (results/README.md's hypothesis), paired by seed with paper-lidar-static/dynamic.
+    go lidar-static-ss_per-global-is --preset paper --env lidar --scenario static --variants ss_per --reward-modes shaped --is-weights global &
+    go lidar-dynamic-ss_per-global-is --preset paper --env lidar --scenario dynamic --variants ss_per --reward-modes shaped --is-weights global &
+    wait ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
     unset XLA_PYTHON_CLIENT_MEM_FRACTION

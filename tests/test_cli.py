@@ -112,3 +112,13 @@ def test_race_sampler_cli(tmp_path):
     assert json.loads((run_dir / "config.json").read_text())["args"]["sampler"] == "race"
     m = np.load(run_dir / "metrics.npz")
     assert m["written"].all() and np.isfinite(m["mean_loss"]).any()  # it learned (losses of updates)
+
+
+def test_is_weights_global_switches_only_the_is_variants():
+    from sspdqn_jax import replay
+
+    modes = {v: int(train.preset_params(v, "global").is_mode) for v in replay.PRESETS}
+    assert modes == {"dqn": 0, "per": 2, "ss": 0, "ss_per": 2}
+    assert int(train.preset_params("ss_per").is_mode) == replay.IS_MODES["tier"]
+    rp, gl = replay.PRESETS["ss_per"], train.preset_params("ss_per", "global")
+    assert float(gl.beta) == float(rp.beta) and int(gl.ratio_mode) == int(rp.ratio_mode)
