@@ -5,9 +5,7 @@
 #                                                    # fixed map, egocentric observation (four processes)
 #   STAGE=lidar20 bash benchmarks/gpu_paper_runs.sh  # Gazebo rows with 20 seeds, every variant shaped (fair comparison)
 #   STAGE=bench  bash benchmarks/gpu_paper_runs.sh   # replay + train-step timings alone, then the lidar20 runs
-#   STAGE=combo  bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial, 20 seeds, egocentric
 #   STAGE=combo2 bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial and 20 seeds
-#   STAGE=combo3 bash benchmarks/gpu_paper_runs.sh   # replay timings, then the grid factorial alone
 #   STAGE=replay bash benchmarks/gpu_paper_runs.sh   # replay timings only
 #   STAGE=gis    bash benchmarks/gpu_paper_runs.sh   # lidar SS-PER-DQN with global IS weights (ablation)
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
@@ -19,6 +17,14 @@ R=/tmp/r; mkdir -p $R
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $R/gpu-$STAGE.txt 2>&1
 T=${T:-540}; TL=${TL:+--time-limit $TL}
 go() { name=$1; shift; echo "== $name: $*"; ( time timeout $T python train.py "$@" --out $R --run-name $name --no-progress --checkpoint-seconds 100000 $TL ) > $R/$name.log 2>&1; echo "$name rc=$?"; tail -n 4 $R/$name.log; }
+# replay_times LIMIT_S CAPACITIES [,EXTRA_METHODS]: bench_replay alone on the GPU (nothing else running), into $Q.
+Q=$R/bench
+replay_times() {
+  ( unset XLA_PYTHON_CLIENT_MEM_FRACTION; mkdir -p $Q
+    timeout $1 python benchmarks/bench_replay.py --capacities $2 --batch 64 --iters 200 --repeats 3 \
+      --methods compare_all,race,race:none${3:-} --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1
+    echo "replay rc=$?"; grep "C=" $Q/replay.log )
+}
 # Two processes share the GPU (each step is launch-bound, so they overlap); neither may take all its memory.
 export XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM:-0.3}
 case $STAGE in
@@ -36,49 +42,16 @@ case $STAGE in
     go paper-lidar-static-20seeds --preset paper --env lidar --scenario static --reward-modes shaped --seeds 20 &
     go paper-lidar-dynamic-20seeds --preset paper --env lidar --scenario dynamic --reward-modes shaped --seeds 20 &
     wait ;;
-  combo)
-    # One call when device time is short: replay timings alone first, then three grid runs concurrently.
-    unset XLA_PYTHON_CLIENT_MEM_FRACTION
-    Q=$R/bench; mkdir -p $Q
-    timeout 150 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 5 \
-      --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1; echo "replay rc=$?"
-    if [ -d alt ]; then
-      (cd alt && PYTHONPATH=/tmp/site:$PWD timeout 60 python benchmarks/bench_replay.py --capacities 10000 \
-        --batch 64 --iters 200 --repeats 5 --methods compare_all --no-flashbax --vmap-max-capacity 0 \
-        --out $Q/replay-alt > $Q/replay-alt.log 2>&1); echo "replay alt rc=$?"
-    fi
-    grep "C=" $Q/*.log
-    export XLA_PYTHON_CLIENT_MEM_FRACTION=0.25
-    go paper-grid --preset paper --env grid &
-    go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
-    go paper-grid-egocentric --preset paper --env grid --egocentric &
-    wait ;;
   combo2)
-    # The same with less device time left: replay timings, then the grid factorial and the 20-seed run.
-    unset XLA_PYTHON_CLIENT_MEM_FRACTION
-    Q=$R/bench; mkdir -p $Q
-    timeout 120 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 3 \
-      --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1; echo "replay rc=$?"
-    grep "C=" $Q/*.log
+    # Short of device time: replay timings alone, then the grid factorial and the 20-seed run.
+    replay_times 120 10000,1000000
     export XLA_PYTHON_CLIENT_MEM_FRACTION=0.4
     go paper-grid --preset paper --env grid &
     go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
     wait ;;
-  combo3)
-    # Least device time: replay timings, then the grid factorial alone.
-    unset XLA_PYTHON_CLIENT_MEM_FRACTION
-    Q=$R/bench; mkdir -p $Q
-    timeout 110 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 3 \
-      --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1; echo "replay rc=$?"
-    grep "C=" $Q/*.log
-    go paper-grid --preset paper --env grid
-    ;;
   replay)
     # Replay timings only (ours incl. the race sampler, uniform, flashbax), for the last minutes of device time.
-    Q=$R/bench; mkdir -p $Q
-    timeout ${T} python benchmarks/bench_replay.py --capacities ${CAPS:-10000} --batch 64 --iters 200 --repeats 3 \
-      --methods compare_all,race,race:none --vmap-max-capacity 0 --out $Q/replay 2>&1 | tee $Q/replay.log | grep "C="
-    ;;
+    replay_times $T ${CAPS:-10000} ;;
   gis)
     # The global-IS ablation (results/README.md's hypothesis), paired by seed with paper-lidar-static/dynamic.
     go lidar-static-ss_per-global-is --preset paper --env lidar --scenario static --variants ss_per --reward-modes shaped --is-weights global &
@@ -86,10 +59,7 @@ case $STAGE in
     wait ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
-    unset XLA_PYTHON_CLIENT_MEM_FRACTION
-    Q=$R/bench; mkdir -p $Q
-    timeout 200 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 5 \
-      --methods compare_all,race,race:none,scan_unrolled --out $Q/replay > $Q/replay.log 2>&1; echo "replay rc=$?"
+    replay_times 200 10000,1000000 ,scan_unrolled
     if [ -d alt ]; then  # another version of the package (e.g. git archive 11eae44) timed on the same machine
       (cd alt && PYTHONPATH=/tmp/site:$PWD timeout 90 python benchmarks/bench_replay.py --capacities 10000,1000000 \
         --batch 64 --iters 200 --repeats 5 --methods compare_all --no-flashbax --vmap-max-capacity 0 \
