@@ -60,9 +60,8 @@ def preset_params(variant: str, is_weights: str = "tier"):
     from sspdqn_jax import replay
 
     rp = replay.PRESETS[variant]
-    if is_weights == "global":
-        on = rp.is_mode != replay.IS_MODES["off"]
-        rp = rp.replace(is_mode=jnp.where(on, replay.IS_MODES["global"], rp.is_mode).astype(rp.is_mode.dtype))
+    if is_weights == "global" and int(rp.is_mode) != replay.IS_MODES["off"]:
+        rp = rp.replace(is_mode=jnp.full_like(rp.is_mode, replay.IS_MODES["global"]))
     return rp
 
 

@@ -456,8 +456,7 @@ def sample(
     flat = params.ratio_mode == _FLAT
 
     # Tier of each draw: deterministic quotas (H first), or proportional to mass in flat mode.
-    draw = jnp.arange(batch_size)
-    strat_tier = (draw >= q[0]).astype(jnp.int32) + (draw >= q[0] + q[1]).astype(jnp.int32)
+    strat_tier = _quota_tiers(q, batch_size)
     flat_tier = _choose(jnp.broadcast_to(mass, (batch_size, NUM_TIERS)), u[0], search_method)
     tiers = jnp.where(flat, flat_tier, strat_tier)
 
@@ -475,6 +474,12 @@ def sample(
     pa_i = jnp.take_along_axis(leaves, pos[:, None], axis=1)[:, 0]
 
     return _finish(state, params, batch_size, q, tiers, indices, pa_i)
+
+
+def _quota_tiers(q: jax.Array, batch_size: int) -> jax.Array:
+    """i32[B] tier of each draw under quotas q: the first q[0] draws H, the next q[1] M, the rest L."""
+    draw = jnp.arange(batch_size)
+    return (draw >= q[0]).astype(jnp.int32) + (draw >= q[0] + q[1]).astype(jnp.int32)
 
 
 def _finish(state, params, batch_size, q, tiers, indices, pa_i) -> Sample:
@@ -514,8 +519,7 @@ def _sample_race(key: jax.Array, state: ReplayState, batch_size: int, params: Re
     pa = state.pa.reshape(NUM_TIERS, n_blocks * bs)
     q = tier_quotas(tier_ratios(state, params), batch_size)
     flat = params.ratio_mode == _FLAT
-    draw = jnp.arange(batch_size)
-    strat_tier = (draw >= q[0]).astype(jnp.int32) + (draw >= q[0] + q[1]).astype(jnp.int32)
+    strat_tier = _quota_tiers(q, batch_size)
     # Mass row each draw competes over: its tier's row, or the sum of the three (one is non-zero) if flat.
     use = flat | (strat_tier[:, None] == jnp.arange(NUM_TIERS))  # [B, 3]
     row = sum(jnp.where(use[:, t, None], pa[t][None, :], 0.0) for t in range(NUM_TIERS))  # [B, P]

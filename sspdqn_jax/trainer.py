@@ -13,7 +13,6 @@ is one compiled program. The library never branches on a variant's name.
 
 import dataclasses
 import functools
-import types
 from typing import Any, NamedTuple
 
 import jax
@@ -87,22 +86,6 @@ class TrainConfig:
 
 
 REPLAY_IMPLS = ("stratified", "stratified_race", "uniform")
-
-
-def _replay_module(impl: str):
-    """The buffer functions (init, add, sample, update_priorities, tier_sizes, tier_ratios) of an impl."""
-    if impl == "uniform":
-        return replay_uniform
-    if impl == "stratified":
-        return replay
-    return types.SimpleNamespace(
-        init=functools.partial(replay.init, index="none"),
-        add=replay.add,
-        sample=functools.partial(replay.sample, search_method="race"),
-        update_priorities=replay.update_priorities,
-        tier_sizes=replay.tier_sizes,
-        tier_ratios=replay.tier_ratios,
-    )
 
 
 def _check_int(name: str, v: Any, lo: int, lo_name: str | None = None) -> None:
@@ -261,7 +244,11 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         terminated=jnp.zeros((), bool),
     )
     has_bank = hasattr(env, "refresh_bank")
-    rb = _replay_module(config.replay_impl)
+    rb = replay_uniform if config.replay_impl == "uniform" else replay
+    init_buffer, sample_batch = rb.init, rb.sample
+    if config.replay_impl == "stratified_race":  # same buffer API; no block index, batches by the race
+        init_buffer = functools.partial(replay.init, index="none")
+        sample_batch = functools.partial(replay.sample, search_method="race")
     env_reset = jax.vmap(env.reset, in_axes=(0, None))
     env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     q_apply = network.apply
@@ -280,7 +267,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
             params=params,
             target_params=params,
             opt_state=opt_state,
-            buffer=rb.init(example_transition, config.buffer_capacity),
+            buffer=init_buffer(example_transition, config.buffer_capacity),
             env_params=env_params,
             env_state=env_state,
             obs=obs,
@@ -317,7 +304,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
 
     def learn(s: AgentState, hp: HParams, key, can_learn):
         rp = hp.replay.replace(beta=beta_at(s.episode, config))
-        smp = rb.sample(key, s.buffer, batch, rp)
+        smp = sample_batch(key, s.buffer, batch, rp)
         (loss, (td, q)), grads = grad_fn(s.params, s.target_params, smp.transitions, smp.weights, hp)
         updates, opt_state = optimizer.update(grads, s.opt_state, s.params)
         params = optax.apply_updates(s.params, updates)
