@@ -107,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["tree", "race"],
         default="tree",
         help="how the replay draws batches (same law): 'tree' descends exact block sums (cheap on CPU); 'race' "
-        "runs an exponential race over the whole buffer (one wide pass, for GPUs; docs/replay.md)",
+        "runs an exponential race over the whole buffer (one wide pass; slower in the train step on both CPU and "
+        "an H100, so 'tree' is the default; docs/replay.md)",
     )
     a(
         "--is-weights",
