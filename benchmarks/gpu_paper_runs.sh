@@ -8,6 +8,8 @@
 #   STAGE=combo2 bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial and 20 seeds
 #   STAGE=replay bash benchmarks/gpu_paper_runs.sh   # replay timings only
 #   STAGE=gis    bash benchmarks/gpu_paper_runs.sh   # lidar SS-PER-DQN with global IS weights (ablation)
+#   STAGE=gis20  bash benchmarks/gpu_paper_runs.sh   # the same with 20 seeds (pairs with the lidar20 runs)
+#   STAGE=grid20 bash benchmarks/gpu_paper_runs.sh   # grid, paper assignment, 20 seeds, alone (set no TL)
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -60,6 +62,14 @@ case $STAGE in
     go lidar-static-ss_per-global-is --preset paper --env lidar --scenario static --variants ss_per --reward-modes shaped --is-weights global &
     go lidar-dynamic-ss_per-global-is --preset paper --env lidar --scenario dynamic --variants ss_per --reward-modes shaped --is-weights global &
     wait ;;
+  gis20)
+    go lidar-static-ss_per-global-is-20seeds --preset paper --env lidar --scenario static --variants ss_per --reward-modes shaped --is-weights global --seeds 20 &
+    go lidar-dynamic-ss_per-global-is-20seeds --preset paper --env lidar --scenario dynamic --variants ss_per --reward-modes shaped --is-weights global --seeds 20 &
+    wait ;;
+  grid20)
+    # Session 4's 20-seed grid run was cut at 714-1,000 episodes by TL=240 while sharing the GPU.
+    export XLA_PYTHON_CLIENT_MEM_FRACTION=0.8
+    go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
     replay_times 200 10000,1000000 ,scan_unrolled
