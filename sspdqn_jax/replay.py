@@ -385,7 +385,8 @@ def _prefix(x: jax.Array) -> jax.Array:
     """Inclusive prefix sums along the last axis of a short row (n <= fan-out), as a sequential chain.
 
     A chain c_j = c_{j-1} + x_j is monotone under IEEE rounding (x_j >= 0), and c_j == c_{j-1} exactly when
-    x_j == 0; `_choose` relies on both. XLA fuses the unrolled chain into one elementwise loop.
+    x_j == 0; `_choose` relies on both. XLA:CPU keeps the chain as ~n tiny fusions; a reduce_window
+    cumsum (bitwise equal for n <= 16 there) was measured no faster (benchmarks/RESULTS-replay.md).
     """
     out = [x[..., 0]]
     for j in range(1, x.shape[-1]):
