@@ -8,7 +8,7 @@
 #   STAGE=combo2 bash benchmarks/gpu_paper_runs.sh   # replay timings, then grid factorial and 20 seeds
 #   STAGE=replay bash benchmarks/gpu_paper_runs.sh   # replay timings only
 #   STAGE=gis    bash benchmarks/gpu_paper_runs.sh   # lidar SS-PER-DQN with global IS weights (ablation)
-#   STAGE=gis20  bash benchmarks/gpu_paper_runs.sh   # the same with 20 seeds (pairs with the lidar20 runs)
+#   STAGE=gis SEEDS=20 bash benchmarks/gpu_paper_runs.sh  # the same with 20 seeds (pairs with the lidar20 runs)
 #   STAGE=grid20 bash benchmarks/gpu_paper_runs.sh   # grid, paper assignment, 20 seeds, alone (set no TL)
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
@@ -58,13 +58,12 @@ case $STAGE in
     # Replay timings only (ours incl. the race sampler, uniform, flashbax), for the last minutes of device time.
     replay_times $T ${CAPS:-10000} ;;
   gis)
-    # The global-IS ablation (results/README.md's hypothesis), paired by seed with paper-lidar-static/dynamic.
-    go lidar-static-ss_per-global-is --preset paper --env lidar --scenario static --variants ss_per --reward-modes shaped --is-weights global &
-    go lidar-dynamic-ss_per-global-is --preset paper --env lidar --scenario dynamic --variants ss_per --reward-modes shaped --is-weights global &
-    wait ;;
-  gis20)
-    go lidar-static-ss_per-global-is-20seeds --preset paper --env lidar --scenario static --variants ss_per --reward-modes shaped --is-weights global --seeds 20 &
-    go lidar-dynamic-ss_per-global-is-20seeds --preset paper --env lidar --scenario dynamic --variants ss_per --reward-modes shaped --is-weights global --seeds 20 &
+    # The global-IS ablation (results/README.md's hypothesis), paired by seed with paper-lidar-static/dynamic
+    # (SEEDS=20: with paper-lidar-*-20seeds).
+    S=${SEEDS:+-${SEEDS}seeds}
+    for sc in static dynamic; do
+      go lidar-$sc-ss_per-global-is$S --preset paper --env lidar --scenario $sc --variants ss_per --reward-modes shaped --is-weights global ${SEEDS:+--seeds $SEEDS} &
+    done
     wait ;;
   grid20)
     # Session 4's 20-seed grid run was cut at 714-1,000 episodes by TL=240 while sharing the GPU.

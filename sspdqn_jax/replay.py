@@ -513,9 +513,9 @@ def _sample_race(key: jax.Array, state: ReplayState, batch_size: int, params: Re
     flat mode), E_bi ~ Exp(1) i.i.d.: the winner is i with probability pa_i / sum_{tier} pa exactly (the
     Gumbel-max trick), with only relative rounding (no ulp-of-the-total error as in a global cumsum). It is
     O(B C) work but a single fused pass with no sequential levels, meant for accelerators at small C
-    (10k: 64 x 10k scores per batch; measured on an H100: 8-15 % faster than the tree alone, slower inside
-    the vmapped train step, benchmarks/RESULTS-replay.md). E = -log1p(-v) with v built from 32 random bits, so small E (the
-    winners) keep full relative precision down to 2^-33.
+    (10k: 64 x 10k scores per batch; on an H100 8-15 % faster than the tree alone but slower inside the
+    vmapped train step, benchmarks/RESULTS-replay.md). E = -log1p(-v) with v built from 32 random bits, so
+    small E (the winners) keep full relative precision down to 2^-33.
     """
     n_blocks, bs = state.priority.shape
     pa = state.pa.reshape(NUM_TIERS, n_blocks * bs)
