@@ -10,6 +10,7 @@
 #   STAGE=gis    bash benchmarks/gpu_paper_runs.sh   # lidar SS-PER-DQN with global IS weights (ablation)
 #   STAGE=gis SEEDS=20 bash benchmarks/gpu_paper_runs.sh  # the same with 20 seeds (pairs with the lidar20 runs)
 #   STAGE=grid20 bash benchmarks/gpu_paper_runs.sh   # grid, paper assignment, 20 seeds, alone (set no TL)
+#   STAGE=gis20grid20 bash benchmarks/gpu_paper_runs.sh  # gis with 20 seeds and grid20, three processes at once
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -69,6 +70,13 @@ case $STAGE in
     # Session 4's 20-seed grid run was cut at 714-1,000 episodes by TL=240 while sharing the GPU.
     export XLA_PYTHON_CLIENT_MEM_FRACTION=0.8
     go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 ;;
+  gis20grid20)
+    # Both left-overs of session 4 in one call (each step is launch-bound, so three processes overlap well).
+    for sc in static dynamic; do
+      go lidar-$sc-ss_per-global-is-20seeds --preset paper --env lidar --scenario $sc --variants ss_per --reward-modes shaped --is-weights global --seeds 20 &
+    done
+    go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
+    wait ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
     replay_times 200 10000,1000000 ,scan_unrolled
