@@ -53,19 +53,33 @@ def fake_td(key: jax.Array, transitions, batch: int) -> jax.Array:
     return jax.random.exponential(key, (batch,)) * 0.5 + 1e-3 * transitions["reward"]
 
 
-def timed(fn, carry, key, repeats: int) -> tuple[tuple[float, float, float], object]:
-    """(median wall, min wall, min process CPU) seconds of fn(carry, key) over `repeats` runs after one
-    compile/warm-up run. CPU time (all threads of this process) is robust to other load on the machine."""
-    carry, out = fn(carry, key)
-    jax.block_until_ready(out)
-    wall, cpu = [], []
-    for r in range(repeats):
+class Case:
+    """One timed row: `run(carry, key) -> (carry, out)` jitted with the carry donated; the carry is threaded
+    from call to call (`get`/`put` let several rows share one big buffer state)."""
+
+    def __init__(self, name, note, run, get, put):
+        self.name, self.note, self.run, self.get, self.put = name, note, run, get, put
+        self.wall, self.cpu = [], []
+
+    def call(self, key, keep: bool) -> None:
         t0, c0 = time.perf_counter(), time.process_time()
-        carry, out = fn(carry, jax.random.fold_in(key, r))
+        carry, out = self.run(self.get(), key)
         jax.block_until_ready((carry, out))
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return (float(np.median(wall)), float(np.min(wall)), float(np.min(cpu))), carry
+        if keep:
+            self.wall.append(time.perf_counter() - t0)
+            self.cpu.append(time.process_time() - c0)
+        self.put(carry)
+
+
+def time_interleaved(cases: list[Case], key, repeats: int) -> None:
+    """One compile/warm-up call per case, then `repeats` rounds in which every case runs once, so a change
+    of load on a shared machine hits all rows alike (ratios within a round stay comparable). CPU time (all
+    threads of this process) is the more robust cost measure on a loaded CPU."""
+    for c in cases:
+        c.call(key, keep=False)
+    for r in range(repeats):
+        for c in cases:
+            c.call(jax.random.fold_in(key, r), keep=True)
 
 
 # ---------------------------------------------------------------- ours
@@ -225,13 +239,16 @@ def main() -> None:
         )
 
     for capacity in (int(c) for c in args.capacities.split(",")):
-        run = jax.jit(uniform_runner(B, T), donate_argnums=0)
-        storage = random_batch(key, example, capacity)
-        sec, _ = timed(run, (storage, jnp.int32(capacity), jnp.float32(0)), key, args.repeats)
-        record(capacity, "uniform ring buffer", sec, "randint + gather")
-        del storage
+        box = {}  # carries, by case or by shared buffer layout
 
-        states = {}  # one filled buffer per index layout, reused by every preset
+        def slot(name):
+            return (lambda: box[name]), (lambda c: box.__setitem__(name, c))
+
+        cases = []
+        box["uniform"] = (random_batch(key, example, capacity), jnp.int32(capacity), jnp.float32(0))
+        run = jax.jit(uniform_runner(B, T), donate_argnums=0)
+        cases.append(Case("uniform ring buffer", "randint + gather", run, *slot("uniform")))
+
         for name, rp in replay.PRESETS.items():
             for m_i, spec in enumerate(methods):
                 if m_i > 0 and name != "ss_per":
@@ -239,34 +256,46 @@ def main() -> None:
                 method, index = split_method(spec)
                 if method == "race" and capacity > args.race_max_capacity:
                     continue
-                if index not in states:
-                    states[index] = ours_filled(key, example, capacity, rp, index)
+                if index not in box:  # one filled buffer per index layout, shared by every preset
+                    box[index] = ours_filled(key, example, capacity, rp, index)
                 run = jax.jit(ours_runner(B, T, spec), donate_argnums=0)
-                sec, carry = timed(
-                    run, (states[index], jax.tree.map(jnp.copy, rp), jnp.float32(0)), key, args.repeats
-                )
-                states[index] = carry[0]
+                rp_box = [jax.tree.map(jnp.copy, rp)]  # donated with the carry, so kept per case
+
+                def get(index=index, rp_box=rp_box):
+                    return (box[index], rp_box[0], jnp.float32(0))
+
+                def put(carry, index=index, rp_box=rp_box):
+                    box[index], rp_box[0] = carry[0], carry[1]
+
                 note = f"searchsorted {method}" if method != "race" else "exponential race"
-                record(capacity, f"ours {name}", sec, note + ("" if index == "tree" else ", no block index"))
-        del states, carry
+                note += "" if index == "tree" else ", no block index"
+                cases.append(Case(f"ours {name}", note, run, get, put))
 
         if capacity <= args.vmap_max_capacity:
             names = list(replay.PRESETS)
             stacked = replay.stack_params([replay.PRESETS[n] for n in names])
-            states = jax.vmap(lambda rp: ours_filled(key, example, capacity, rp))(stacked)
+            box["vmap"] = (
+                jax.vmap(lambda rp: ours_filled(key, example, capacity, rp))(stacked),
+                stacked,
+                jnp.zeros(len(names)),
+            )
             vrun = jax.jit(
                 jax.vmap(ours_runner(B, T, methods[0]), in_axes=((0, 0, 0), None)), donate_argnums=0
             )
-            sec, _ = timed(vrun, (states, stacked, jnp.zeros(len(names))), key, args.repeats)
-            record(capacity, "ours, 4 presets vmapped (total)", sec, f"searchsorted {methods[0]}")
-            del states
+            note = f"searchsorted {methods[0]}"
+            cases.append(Case("ours, 4 presets vmapped (total)", note, vrun, *slot("vmap")))
 
         if not args.no_flashbax:
-            buf, fstate, device = flashbax_setup(key, example, capacity, B)
+            buf, box["flashbax"], device = flashbax_setup(key, example, capacity, B)
+            box["flashbax"] = (box["flashbax"], jnp.float32(0))
             run = jax.jit(flashbax_runner(buf, capacity - 1, B, T), donate_argnums=0)
-            sec, _ = timed(run, (fstate, jnp.float32(0)), key, args.repeats)
-            record(capacity, "flashbax prioritised (alpha 0.6)", sec, f"device={device!r}, IS from probs")
-            del fstate
+            note = f"device={device!r}, IS from probs"
+            cases.append(Case("flashbax prioritised (alpha 0.6)", note, run, *slot("flashbax")))
+
+        time_interleaved(cases, key, args.repeats)
+        for c in cases:
+            record(capacity, c.name, (np.median(c.wall), np.min(c.wall), np.min(c.cpu)), c.note)
+        box.clear()  # frees the buffers before the next capacity
 
     device = f"{jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}"
     meta = {
@@ -283,14 +312,17 @@ def main() -> None:
     (out_dir / "bench_replay.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     lines = [f"- {k}: `{v}`" for k, v in meta.items()] + [
         "",
-        "| capacity | buffer | wall us/iter (median) | wall min | CPU us/iter (min) | CPU / uniform | note |",
-        "|---:|---|---:|---:|---:|---:|---|",
+        "| capacity | buffer | wall us/iter (median) | wall min | CPU us/iter (min) | wall / uniform "
+        "| CPU / uniform | note |",
+        "|---:|---|---:|---:|---:|---:|---:|---|",
     ]
-    base = {r["capacity"]: r["cpu_us"] for r in rows if r["buffer"] == "uniform ring buffer"}
+    base = {r["capacity"]: r for r in rows if r["buffer"] == "uniform ring buffer"}
     for r in rows:
+        u = base[r["capacity"]]
         lines.append(
             f"| {r['capacity']:,} | {r['buffer']} | {r['us_per_iter']:.1f} | {r['us_min']:.1f} "
-            f"| {r['cpu_us']:.1f} | {r['cpu_us'] / base[r['capacity']]:.2f} | {r['note']} |"
+            f"| {r['cpu_us']:.1f} | {r['us_per_iter'] / u['us_per_iter']:.2f} "
+            f"| {r['cpu_us'] / u['cpu_us']:.2f} | {r['note']} |"
         )
     (out_dir / "bench_replay.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

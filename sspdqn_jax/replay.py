@@ -65,6 +65,9 @@ _FLAT, _FIXED, _DYNAMIC = RATIO_MODES["flat"], RATIO_MODES["fixed"], RATIO_MODES
 _IS_OFF, _IS_TIER, _IS_GLOBAL = IS_MODES["off"], IS_MODES["tier"], IS_MODES["global"]
 _SEARCH_METHODS = ("scan", "scan_unrolled", "sort", "compare_all", "race")
 _INDEXES = ("tree", "none")
+# Up to this many slots (the paper's 10k included) a write recomputes every block sum with one matrix-vector
+# product instead of gathering, summing and scattering the rows it touched: fewer, cheaper kernels.
+_WHOLE_REFRESH_MAX = 65_536
 
 
 @struct.dataclass
@@ -79,13 +82,13 @@ class ReplayState:
       pa: f32[3, n_blocks, k^2] p_i^alpha in the row of the slot's tier, 0 in the other two rows and on
         unwritten slots: tier membership and validity are `pa > 0`, and one gather gives a tier's row.
       block_mass: f32[3, n_blocks] sum of `pa` over each block, recomputed from the leaves on every write.
-      block_count: i32[3, n_blocks] number of slots of each tier in each block.
+      tier_count: i32[3] number of slots in each tier, kept by +1 / -1 on every write (integers: exact).
       insert_pos: i32[] next slot to write (FIFO ring).
       count: i32[] number of valid slots, min(total added, C).
       max_priority: f32[] largest priority seen so far (initial priority of new transitions, step 4).
       tier_mean_td: f32[3] mean |delta| per tier over the last updated mini-batch (eq. 2 input).
       index: static. "tree": block sums are kept (tree descent, any search method); "none": no block sums
-        (block_mass/block_count are empty, tier sums are reduced from `pa` when needed, writes are cheaper);
+        (block_mass is empty, tier masses are reduced from `pa` when needed, writes are cheaper);
         only `search_method="race"` can sample it. Made for accelerators at small capacity.
     """
 
@@ -93,7 +96,7 @@ class ReplayState:
     priority: jax.Array
     pa: jax.Array
     block_mass: jax.Array
-    block_count: jax.Array
+    tier_count: jax.Array
     insert_pos: jax.Array
     count: jax.Array
     max_priority: jax.Array
@@ -154,7 +157,7 @@ def init(
         priority=jnp.zeros((n_blocks, block_size), jnp.float32),
         pa=jnp.zeros((NUM_TIERS, n_blocks, block_size), jnp.float32),
         block_mass=jnp.zeros((NUM_TIERS, n_blocks if index == "tree" else 0), jnp.float32),
-        block_count=jnp.zeros((NUM_TIERS, n_blocks if index == "tree" else 0), jnp.int32),
+        tier_count=jnp.zeros((NUM_TIERS,), jnp.int32),
         insert_pos=jnp.zeros((), jnp.int32),
         count=jnp.zeros((), jnp.int32),
         max_priority=jnp.ones((), jnp.float32),
@@ -183,8 +186,61 @@ def _alpha_power(p: jax.Array, alpha: jax.Array) -> jax.Array:
     return jnp.maximum(p**alpha, jnp.finfo(jnp.float32).tiny)
 
 
+def _row_sums(x: jax.Array) -> jax.Array:
+    """Sums over the last axis as a matrix-vector product with ones: on XLA:CPU one dot costs a fraction of
+    the library reduction a `jnp.sum` becomes (benchmarks/RESULTS-replay.md, session 5)."""
+    return jnp.dot(x, jnp.ones((x.shape[-1],), x.dtype), precision=jax.lax.Precision.HIGHEST)
+
+
+def _rotl(x: jax.Array, r: int) -> jax.Array:
+    return (x << jnp.uint32(r)) | (x >> jnp.uint32(32 - r))
+
+
+def _threefry2x32(k1, k2, x1, x2):
+    """Threefry-2x32 with 20 rounds (Salmon et al. 2011), unrolled: the hash behind jax's default key."""
+    rotations = ((13, 15, 26, 6), (17, 29, 16, 24))
+    ks = (k1, k2, k1 ^ k2 ^ jnp.uint32(0x1BD11BDA))
+    x1, x2 = x1 + ks[0], x2 + ks[1]
+    for i in range(5):
+        for r in rotations[i % 2]:
+            x1 = x1 + x2
+            x2 = _rotl(x2, r) ^ x1
+        x1 = x1 + ks[(i + 1) % 3]
+        x2 = x2 + ks[(i + 2) % 3] + jnp.uint32(i + 1)
+    return x1, x2
+
+
+def _uniform_cpu(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """`jax.random.uniform(key, shape)` for a threefry key, bit for bit, in a few fused kernels.
+
+    jax lowers threefry on CPU to a rolled loop of ~200 tiny thunks (~10 us a call on XLA:CPU, a tenth of
+    the whole replay step); unrolled it is one fusion. The scatter into a zero buffer is there to
+    materialise the words once: XLA:CPU drops optimisation barriers and would otherwise fuse the whole hash
+    into every consumer, even into every element of a gather (5x slower, measured).
+    """
+    data = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
+    n = math.prod(shape)
+    counter = jnp.arange(n, dtype=jnp.uint32)  # jax's partitionable counters: (hi, lo) = (0, i)
+    b1, b2 = _threefry2x32(data[0], data[1], jnp.zeros((n,), jnp.uint32), counter)
+    bits = jnp.zeros((n,), jnp.uint32).at[counter].set(b1 ^ b2, unique_indices=True).reshape(shape)
+    one = jax.lax.bitcast_convert_type((bits >> jnp.uint32(9)) | jnp.uint32(0x3F800000), jnp.float32)
+    return one - jnp.float32(1.0)
+
+
+def _uniform(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """f32[shape] uniforms in [0, 1), always equal to `jax.random.uniform(key, shape)`; on CPU, for the
+    default threefry key with partitionable counters, computed by `_uniform_cpu`."""
+    typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+    threefry = "threefry" in str(jax.random.key_impl(key)) if typed else key.shape == (2,)
+    if not threefry or not jax.config.jax_threefry_partitionable or math.prod(shape) >= 2**32:
+        return jax.random.uniform(key, shape)
+    return jax.lax.platform_dependent(
+        key, cpu=lambda k: _uniform_cpu(k, shape), default=lambda k: jax.random.uniform(k, shape)
+    )
+
+
 def _refresh_blocks(state: ReplayState, tiers: jax.Array, blocks: jax.Array) -> ReplayState:
-    """Recomputes mass and count of the (tier, block) rows listed from their leaves (duplicates harmless).
+    """Recomputes the mass of the (tier, block) rows listed from their leaves (duplicates harmless).
 
     A write changes at most two rows per slot (its old and its new tier), so callers list those. When at
     least 3 n_blocks rows are listed (a static fact of the shapes) every row is recomputed instead, which
@@ -193,17 +249,21 @@ def _refresh_blocks(state: ReplayState, tiers: jax.Array, blocks: jax.Array) -> 
     _, n_blocks, bs = state.pa.shape
     if state.index == "none":
         return state
-    if blocks.shape[0] >= NUM_TIERS * n_blocks:
-        return state.replace(
-            block_mass=jnp.sum(state.pa, axis=-1), block_count=jnp.sum(state.pa > 0, axis=-1, dtype=jnp.int32)
-        )
+    if blocks.shape[0] >= NUM_TIERS * n_blocks or n_blocks * bs <= _WHOLE_REFRESH_MAX:
+        return state.replace(block_mass=_row_sums(state.pa))
     r = tiers * n_blocks + blocks
     rows = jnp.take(state.pa.reshape(NUM_TIERS * n_blocks, bs), r, axis=0)  # [m, bs]
-    mass = state.block_mass.reshape(-1).at[r].set(jnp.sum(rows, axis=-1))
-    cnt = state.block_count.reshape(-1).at[r].set(jnp.sum(rows > 0, axis=-1, dtype=jnp.int32))
-    return state.replace(
-        block_mass=mass.reshape(NUM_TIERS, n_blocks), block_count=cnt.reshape(NUM_TIERS, n_blocks)
-    )
+    mass = state.block_mass.reshape(-1).at[r].set(_row_sums(rows))
+    return state.replace(block_mass=mass.reshape(NUM_TIERS, n_blocks))
+
+
+def _count_delta(old_tier, old_valid, new_tier, new_valid) -> jax.Array:
+    """i32[3] change of the tier counts when slots leave old_tier (where old_valid) for new_tier (where
+    new_valid)."""
+    t = jnp.arange(NUM_TIERS)
+    gain = (new_tier[:, None] == t) & new_valid[:, None]
+    loss = (old_tier[:, None] == t) & old_valid[:, None]
+    return jnp.sum(gain, axis=0, dtype=jnp.int32) - jnp.sum(loss, axis=0, dtype=jnp.int32)
 
 
 def _set_slots(state: ReplayState, b, s, priority, pa, tier) -> ReplayState:
@@ -236,12 +296,15 @@ def add(state: ReplayState, transitions: Any, td_errors: jax.Array, params: Repl
     storage = jax.tree.map(lambda buf, x: buf.at[idx].set(x.astype(buf.dtype)), state.storage, transitions)
     bs = state.priority.shape[1]
     b, s = idx // bs, idx % bs
-    old_tier = jnp.argmax(state.pa[:, b, s] > 0, axis=0).astype(jnp.int32)  # of the overwritten slot
+    old_column = state.pa[:, b, s] > 0  # [3, n] of the overwritten slots (distinct, as n <= capacity)
+    old_tier = jnp.argmax(old_column, axis=0).astype(jnp.int32)
+    old_valid = jnp.any(old_column, axis=0)
     new_tier = tier_of(td_errors, params)
     p0 = jnp.broadcast_to(state.max_priority, (n,))
     state = _set_slots(state.replace(storage=storage), b, s, p0, _alpha_power(p0, params.alpha), new_tier)
     state = _refresh_blocks(state, jnp.concatenate([old_tier, new_tier]), jnp.concatenate([b, b]))
     return state.replace(
+        tier_count=state.tier_count + _count_delta(old_tier, old_valid, new_tier, jnp.ones_like(old_valid)),
         insert_pos=(state.insert_pos + skipped + n) % cap,
         count=jnp.minimum(state.count + skipped + n, cap),
     )
@@ -297,15 +360,14 @@ def update_priorities(
     state = state.replace(
         max_priority=jnp.maximum(state.max_priority, jnp.max(jnp.where(writes, p, 0.0))),
         tier_mean_td=tier_mean,
+        tier_count=state.tier_count + _count_delta(cur_tier, writes, new_tier, writes),
     )
     return _refresh_blocks(state, jnp.concatenate([cur_tier, new_tier]), jnp.concatenate([b, b]))
 
 
 def tier_sizes(state: ReplayState) -> jax.Array:
     """i32[3] number of stored transitions in tiers H, M, L."""
-    if state.index == "none":
-        return jnp.sum(state.pa > 0, axis=(1, 2), dtype=jnp.int32)
-    return jnp.sum(state.block_count, axis=1)
+    return state.tier_count
 
 
 def tier_masses(state: ReplayState) -> jax.Array:
@@ -451,7 +513,7 @@ def sample(
         )
     n_blocks, bs = state.priority.shape
     k = math.isqrt(bs)
-    u = jax.random.uniform(key, (5, batch_size))  # tier (flat mode), group, block, sub-block, slot
+    u = _uniform(key, (5, batch_size))  # tier (flat mode), group, block, sub-block, slot
     mass = tier_masses(state)
     q = tier_quotas(tier_ratios(state, params), batch_size)
     flat = params.ratio_mode == _FLAT

@@ -263,7 +263,9 @@ def test_overwrite_moves_slot_between_tiers():
     np.testing.assert_array_equal(replay.tier_sizes(state), [2, 0, 1])
 
 
-def test_no_drift_block_masses_equal_leaves():
+@pytest.mark.parametrize("whole_refresh_max", [65_536, 0])  # every block sum per write / touched rows only
+def test_no_drift_block_masses_equal_leaves(monkeypatch, whole_refresh_max):
+    monkeypatch.setattr(replay, "_WHOLE_REFRESH_MAX", whole_refresh_max)
     rp = replay.PRESETS["ss_per"]
     key = jax.random.key(0)
     state = replay.init(EXAMPLE, 1000)
@@ -280,7 +282,8 @@ def test_no_drift_block_masses_equal_leaves():
     assert np.all((pa > 0).sum(0) == (np.asarray(state.priority) > 0))  # each valid slot in one tier
     member, exact = pa > 0, pa.sum(-1)
     np.testing.assert_allclose(state.block_mass, exact, rtol=2e-6)
-    np.testing.assert_array_equal(state.block_count, member.sum(-1))
+    np.testing.assert_array_equal(state.tier_count, member.sum((1, 2)))  # the +1/-1 counts stay exact
+    np.testing.assert_array_equal(replay.tier_sizes(state), member.sum((1, 2)))
 
 
 def test_expected_share_exact_at_one_million():
@@ -462,3 +465,15 @@ def test_seeds_give_different_batches():
     rp = replay.PRESETS["ss_per"]
     run = jax.jit(episode)
     assert not np.array_equal(run(rp, jax.random.key(0))[1], run(rp, jax.random.key(1))[1])
+
+
+def test_fast_cpu_uniforms_equal_jax_random():
+    # sample() draws its uniforms through replay._uniform (an unrolled threefry on CPU): same bits as jax.
+    for key in (jax.random.key(3), jax.random.PRNGKey(3), jax.random.key(3, impl="rbg")):
+        for shape in [(5, 64), (5, 7), (1, 1)]:
+            want = np.asarray(jax.random.uniform(key, shape))
+            np.testing.assert_array_equal(jax.jit(replay._uniform, static_argnums=1)(key, shape), want)
+    keys = jax.random.split(jax.random.key(1), 4)
+    got = jax.jit(jax.vmap(lambda k: replay._uniform(k, (5, 64))))(keys)
+    np.testing.assert_array_equal(got, jax.vmap(lambda k: jax.random.uniform(k, (5, 64)))(keys))
+    np.testing.assert_array_equal(replay._uniform_cpu(keys[0], (3, 9)), jax.random.uniform(keys[0], (3, 9)))
