@@ -10,6 +10,7 @@
 #   STAGE=gis    bash benchmarks/gpu_paper_runs.sh   # lidar SS-PER-DQN with global IS weights (ablation)
 #   STAGE=gis SEEDS=20 bash benchmarks/gpu_paper_runs.sh  # the same with 20 seeds (pairs with the lidar20 runs)
 #   STAGE=grid20 bash benchmarks/gpu_paper_runs.sh   # grid, paper assignment, 20 seeds, alone (set no TL)
+#   STAGE=timing bash benchmarks/gpu_paper_runs.sh   # replay + train-step timings alone (no training runs)
 #   STAGE=gis20grid20 bash benchmarks/gpu_paper_runs.sh  # gis with 20 seeds and grid20, three processes at once
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
@@ -70,6 +71,17 @@ case $STAGE in
     # Session 4's 20-seed grid run was cut at 714-1,000 episodes by TL=240 while sharing the GPU.
     export XLA_PYTHON_CLIENT_MEM_FRACTION=0.8
     go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 ;;
+  timing)
+    # Replay and train-step timings alone on the GPU, for a change of the replay code.
+    replay_times 200 ${CAPS:-10000,1000000}
+    if [ -d alt ]; then  # the previous replay code (e.g. git archive of the parent commit), same machine
+      (cd alt && PYTHONPATH=/tmp/site:$PWD timeout 100 python benchmarks/bench_replay.py --capacities ${CAPS:-10000,1000000} \
+        --batch 64 --iters 200 --repeats 3 --methods compare_all --no-flashbax --vmap-max-capacity 0 \
+        --out $Q/replay-alt > $Q/replay-alt.log 2>&1); echo "replay alt rc=$?"
+    fi
+    timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
+      --race --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
+    tail -n 30 $Q/*.log ;;
   gis20grid20)
     # Both left-overs of session 4 in one call (each step is launch-bound, so three processes overlap well).
     for sc in static dynamic; do
