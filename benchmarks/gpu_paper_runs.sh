@@ -74,11 +74,12 @@ case $STAGE in
   timing)
     # Replay and train-step timings alone on the GPU, for a change of the replay code.
     replay_times 200 ${CAPS:-10000,1000000}
-    if [ -d alt ]; then  # the previous replay code (e.g. git archive of the parent commit), same machine
-      (cd alt && PYTHONPATH=/tmp/site:$PWD timeout 100 python benchmarks/bench_replay.py --capacities ${CAPS:-10000,1000000} \
+    for d in alt alt2; do  # other versions of the replay code (git archives), timed on the same machine
+      [ -d $d ] || continue
+      (cd $d && PYTHONPATH=/tmp/site:$PWD timeout 100 python benchmarks/bench_replay.py --capacities ${CAPS:-10000,1000000} \
         --batch 64 --iters 200 --repeats 3 --methods compare_all --no-flashbax --vmap-max-capacity 0 \
-        --out $Q/replay-alt > $Q/replay-alt.log 2>&1); echo "replay alt rc=$?"
-    fi
+        --out $Q/replay-$d > $Q/replay-$d.log 2>&1); echo "replay $d rc=$?"
+    done
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
       --race --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 30 $Q/*.log ;;
