@@ -17,7 +17,8 @@
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
 # The device copy is limited to 64 MiB: the tracked tree (~35 MiB with results/) plus .whl (~22 MiB) leaves
 # no room for a second clean export, so run from the tree itself (carry [".whl"]) on a committed, clean
-# checkout and record `git rev-parse HEAD` beside the returned runs (their config.json cannot see .git).
+# checkout and record `git rev-parse HEAD` of this machine beside the returned runs: the device's copy of .git
+# was stale in session 5 (its rev-parse, and so config.json, named an older commit than the files it ran).
 set -uo pipefail
 export PYTHONUNBUFFERED=1
 R=/tmp/r; mkdir -p $R
