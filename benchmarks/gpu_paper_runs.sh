@@ -15,7 +15,7 @@
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
-# The device copy is limited to 64 MiB: the tracked tree (~35 MiB with results/) plus .whl (~22 MiB) leaves
+# The device copy is limited to 64 MiB: the tracked tree (~40 MiB with results/, session 5) plus .whl (~22 MiB) leaves
 # no room for a second clean export, so run from the tree itself (carry [".whl"]) on a committed, clean
 # checkout and record `git rev-parse HEAD` of this machine beside the returned runs: the device's copy of .git
 # was stale in session 5 (its rev-parse, and so config.json, named an older commit than the files it ran).
