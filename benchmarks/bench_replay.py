@@ -91,15 +91,16 @@ def split_method(spec: str) -> tuple[str, str]:
     return method, index or "tree"
 
 
-def ours_runner(batch: int, iters: int, spec: str):
+def ours_runner(batch: int, iters: int, spec: str, rb=replay):
+    """Scan of sample + update_priorities; `rb` is the replay module (another version for ab_replay.py)."""
     method, _ = split_method(spec)
 
     def step(carry, key):
         state, rp, acc = carry
         k1, k2 = jax.random.split(key)
-        smp = replay.sample(k1, state, batch, rp, search_method=method)
+        smp = rb.sample(k1, state, batch, rp, search_method=method)
         td = fake_td(k2, smp.transitions, batch)
-        state = replay.update_priorities(state, smp.indices, td, rp, smp.tiers)
+        state = rb.update_priorities(state, smp.indices, td, rp, smp.tiers)
         return (state, rp, acc + checksum(smp.transitions) + jnp.sum(smp.weights)), None
 
     def run(carry, key):
@@ -109,12 +110,12 @@ def ours_runner(batch: int, iters: int, spec: str):
     return run
 
 
-def ours_filled(key, example, capacity: int, rp, index: str = "tree"):
+def ours_filled(key, example, capacity: int, rp, index: str = "tree", rb=replay):
     k1, k2, k3 = jax.random.split(key, 3)
-    state = replay.init(example, capacity, index=index)
-    fill = jax.jit(replay.add, donate_argnums=0)
+    state = rb.init(example, capacity, **({} if index == "tree" else {"index": index}))  # old versions too
+    fill = jax.jit(rb.add, donate_argnums=0)
     state = fill(state, random_batch(k1, example, capacity), jax.random.exponential(k2, (capacity,)), rp)
-    update = jax.jit(replay.update_priorities, donate_argnums=0)
+    update = jax.jit(rb.update_priorities, donate_argnums=0)
     return update(state, jnp.arange(capacity), jax.random.exponential(k3, (capacity,)), rp)
 
 

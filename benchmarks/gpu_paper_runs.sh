@@ -11,7 +11,6 @@
 #   STAGE=gis SEEDS=20 bash benchmarks/gpu_paper_runs.sh  # the same with 20 seeds (pairs with the lidar20 runs)
 #   STAGE=grid20 bash benchmarks/gpu_paper_runs.sh   # grid, paper assignment, 20 seeds, alone (set no TL)
 #   STAGE=timing bash benchmarks/gpu_paper_runs.sh   # replay + train-step timings alone (no training runs)
-#   STAGE=gis20grid20 bash benchmarks/gpu_paper_runs.sh  # gis with 20 seeds and grid20, three processes at once
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -84,13 +83,6 @@ case $STAGE in
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
       --race --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 30 $Q/*.log ;;
-  gis20grid20)
-    # Both left-overs of session 4 in one call (each step is launch-bound, so three processes overlap well).
-    for sc in static dynamic; do
-      go lidar-$sc-ss_per-global-is-20seeds --preset paper --env lidar --scenario $sc --variants ss_per --reward-modes shaped --is-weights global --seeds 20 &
-    done
-    go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
-    wait ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
     replay_times 200 10000,1000000 ,scan_unrolled

@@ -242,9 +242,10 @@ def _uniform(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
 def _refresh_blocks(state: ReplayState, tiers: jax.Array, blocks: jax.Array) -> ReplayState:
     """Recomputes the mass of the (tier, block) rows listed from their leaves (duplicates harmless).
 
-    A write changes at most two rows per slot (its old and its new tier), so callers list those. When at
-    least 3 n_blocks rows are listed (a static fact of the shapes) every row is recomputed instead, which
-    reads fewer leaves then and keeps a big `add` within memory.
+    A write changes at most two rows per slot (its old and its new tier), so callers list those. Every row
+    is recomputed instead (one matrix-vector product) when the buffer is small (<= _WHOLE_REFRESH_MAX
+    slots: fewer, cheaper kernels than gather + sum + scatter) or at least 3 n_blocks rows are listed
+    (reads fewer leaves then and keeps a big `add` within memory); both are static facts of the shapes.
     """
     _, n_blocks, bs = state.pa.shape
     if state.index == "none":
