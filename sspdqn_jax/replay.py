@@ -12,6 +12,7 @@ a traced leaf of `ReplayParams`, so all variants share one compiled, vmappable p
 Design choices (quota rule, eq. (2) fallback, re-tiering, IS options) are argued in docs/replay.md.
 """
 
+import functools
 import math
 import operator
 from typing import Any
@@ -20,6 +21,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from sspdqn_jax import replay_kernel
 from sspdqn_jax.replay_params import (
     IS_MODES,
     NUM_TIERS,
@@ -65,6 +67,7 @@ _FLAT, _FIXED, _DYNAMIC = RATIO_MODES["flat"], RATIO_MODES["fixed"], RATIO_MODES
 _IS_OFF, _IS_TIER, _IS_GLOBAL = IS_MODES["off"], IS_MODES["tier"], IS_MODES["global"]
 _SEARCH_METHODS = ("scan", "scan_unrolled", "sort", "compare_all", "race")
 _INDEXES = ("tree", "none")
+_IMPLS = ("auto", "xla", "kernel")
 # Up to this many slots (the paper's 10k included) a write recomputes every block sum with one matrix-vector
 # product instead of gathering, summing and scattering the rows it touched: fewer, cheaper kernels.
 _WHOLE_REFRESH_MAX = 65_536
@@ -227,12 +230,18 @@ def _uniform_cpu(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     return one - jnp.float32(1.0)
 
 
+def _plain_threefry(key: jax.Array, n: int) -> bool:
+    """Static: `key` is a threefry key with jax's partitionable counters and n draws fit in 32-bit
+    counters, so its uniforms can be computed by hand (`_uniform_cpu`, the CPU kernel)."""
+    typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+    threefry = "threefry" in str(jax.random.key_impl(key)) if typed else key.shape == (2,)
+    return threefry and jax.config.jax_threefry_partitionable and n < 2**32
+
+
 def _uniform(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     """f32[shape] uniforms in [0, 1), always equal to `jax.random.uniform(key, shape)`; on CPU, for the
     default threefry key with partitionable counters, computed by `_uniform_cpu`."""
-    typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
-    threefry = "threefry" in str(jax.random.key_impl(key)) if typed else key.shape == (2,)
-    if not threefry or not jax.config.jax_threefry_partitionable or math.prod(shape) >= 2**32:
+    if not _plain_threefry(key, math.prod(shape)):
         return jax.random.uniform(key, shape)
     return jax.lax.platform_dependent(
         key, cpu=lambda k: _uniform_cpu(k, shape), default=lambda k: jax.random.uniform(k, shape)
@@ -330,23 +339,47 @@ def update_priorities(
     td_errors: jax.Array,
     params: ReplayParams,
     tiers: jax.Array | None = None,
+    impl: str = "auto",
 ) -> ReplayState:
     """Table 1 step 9: p_i = |delta_i| + epsilon for the sampled slots, and eq. (2)'s input.
 
     With `params.retier == 1` the slot moves to the tier of its new |delta| (section 2.2 defines the tiers
     by the TD error, and the newest one is the best estimate). It also records, for eq. (2), the mean |delta|
     per tier over this mini-batch, grouping each draw by the tier it was sampled from (`tiers`, default: the
-    slots' tiers before this update); a tier absent from the mini-batch keeps its previous mean.
+    slots' tiers before this update; entries < 0 also mean that); a tier absent from the mini-batch keeps its
+    previous mean.
     A slot drawn several times takes the TD error of its last draw; unwritten slots are left alone.
+    `impl` (static): "auto" (the CPU kernel of `replay_kernel` where it applies, else XLA), "xla" or
+    "kernel" (error where it does not apply); both compute the same update (block sums may differ in the
+    last bit: the kernel sums a block's leaves left to right).
     """
     indices = jnp.asarray(indices, jnp.int32)
-    d = jnp.abs(jnp.asarray(td_errors, jnp.float32))
+    td_errors = jnp.asarray(td_errors, jnp.float32)
+    if _use_kernel(impl, state, indices.shape[0] <= replay_kernel.MAX_UPDATE, "update"):
+        tiers_in = jnp.full(indices.shape, -1, jnp.int32) if tiers is None else jnp.asarray(tiers, jnp.int32)
+        args = (state, indices, td_errors, tiers_in, params)
+        return jax.lax.platform_dependent(*args, cpu=_update_kernel, default=_update_xla)
+    return _update_xla(state, indices, td_errors, tiers, params)
+
+
+def _update_kernel(state, indices, td, tiers, params) -> ReplayState:
+    vec = jnp.stack([params.alpha, params.epsilon, params.tau_h, params.tau_l, params.retier])
+    vec = vec.astype(jnp.float32)
+    prio, pa, bm, tc, mp, mt = replay_kernel.update_call(
+        state.priority, state.pa, state.block_mass, state.tier_count, state.max_priority,
+        state.tier_mean_td, indices, td, tiers, vec,
+    )  # fmt: skip
+    return state.replace(priority=prio, pa=pa, block_mass=bm, tier_count=tc, max_priority=mp, tier_mean_td=mt)
+
+
+def _update_xla(state, indices, d, tiers, params) -> ReplayState:
+    d = jnp.abs(d)
     n_blocks, bs = state.priority.shape
     b, s = indices // bs, indices % bs
     column = state.pa[:, b, s] > 0  # [3, n]
     was_valid = jnp.any(column, axis=0)
     cur_tier = jnp.argmax(column, axis=0).astype(jnp.int32)
-    old_tier = cur_tier if tiers is None else jnp.asarray(tiers, jnp.int32)
+    old_tier = cur_tier if tiers is None else jnp.where(tiers < 0, cur_tier, jnp.asarray(tiers, jnp.int32))
     # Eq. (2) input: mean |delta| of each tier over this mini-batch (draws from unwritten slots ignored).
     onehot = (old_tier[:, None] == jnp.arange(NUM_TIERS)) & was_valid[:, None]
     n_t = jnp.sum(onehot, axis=0)
@@ -484,6 +517,7 @@ def sample(
     batch_size: int,
     params: ReplayParams,
     search_method: str = "compare_all",
+    impl: str = "auto",
 ) -> Sample:
     """Draws `batch_size` (static) transitions with replacement (Table 1 steps 5-7).
 
@@ -494,6 +528,10 @@ def sample(
     indices are 0 and the weights 0 (check `can_sample` first). `search_method` (static): "compare_all"
     (default, one fused compare-and-count pass, good on CPU and GPU for ~sqrt(C)-long rows) or a
     `jnp.searchsorted` method ("scan", "scan_unrolled", "sort").
+    `impl` (static): "auto" (default: on CPU the compiled kernel of `replay_kernel` for the default search
+    with a threefry key, the XLA path otherwise), "xla", or "kernel" (error where it does not apply). Both
+    draw the same indices from the same key and state (the kernel sums block masses left to right, so a
+    draw can differ where a uniform falls within float rounding of a boundary).
     """
     cap = capacity_of(state)
     try:
@@ -506,12 +544,56 @@ def sample(
         raise ValueError(f"batch_size must be an int in [1, capacity={cap}], got {batch_size!r}")
     if search_method not in _SEARCH_METHODS:
         raise ValueError(f"search_method must be one of {_SEARCH_METHODS}, got {search_method!r}")
+    if impl not in _IMPLS:
+        raise ValueError(f"impl must be one of {_IMPLS}, got {impl!r}")
     if search_method == "race":
+        _use_kernel(impl, state, False, "sample with search_method='race'")
         return _sample_race(key, state, batch_size, params)
     if state.index == "none":
         raise ValueError(
             f'a buffer made with index="none" samples only with search_method="race", got {search_method!r}'
         )
+    n_blocks, bs = state.priority.shape
+    k = math.isqrt(bs)
+    fits = search_method == "compare_all" and _plain_threefry(key, 5 * batch_size)
+    fits = fits and max(k, n_blocks // k) <= replay_kernel.MAX_ROW
+    if _use_kernel(impl, state, fits, "sample (needs search_method='compare_all' and a threefry key)"):
+        args = (key, state, params)
+        fn = functools.partial(_draw_kernel, batch_size=batch_size)
+        xla = functools.partial(_draw_tree, batch_size=batch_size, search_method=search_method)
+        indices, weights, tiers = jax.lax.platform_dependent(*args, cpu=fn, default=xla)
+    else:
+        indices, weights, tiers = _draw_tree(key, state, params, batch_size, search_method)
+    return _gather(state, indices, weights, tiers)
+
+
+def _use_kernel(impl: str, state: ReplayState, fits: bool, what: str) -> bool:
+    """Static choice of the CPU kernel: `fits` = the call's shapes and options are ones it handles."""
+    if impl not in _IMPLS:
+        raise ValueError(f"impl must be one of {_IMPLS}, got {impl!r}")
+    fits = fits and state.index == "tree"
+    if impl == "kernel":
+        if not fits:
+            raise ValueError(f'impl="kernel" cannot {what} on this buffer or with these options')
+        if not replay_kernel.available():
+            raise RuntimeError(f'impl="kernel": CPU kernels {replay_kernel.status()}')
+    return impl != "xla" and fits and replay_kernel.available()
+
+
+def _draw_kernel(key, state, params, batch_size):
+    data = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
+    vec = jnp.concatenate(
+        [jnp.stack([params.ratio_mode.astype(jnp.float32)]), params.fixed_ratios,
+         jnp.stack([params.rho_min, params.is_mode.astype(jnp.float32), params.beta])]
+    )  # fmt: skip
+    return replay_kernel.sample_call(
+        data.astype(jnp.uint32), state.pa, state.block_mass, state.tier_count, state.count,
+        state.tier_mean_td, vec.astype(jnp.float32), batch_size,
+    )  # fmt: skip
+
+
+def _draw_tree(key, state, params, batch_size, search_method):
+    """(indices, weights, tiers) by the XLA tree descent (see `sample`)."""
     n_blocks, bs = state.priority.shape
     k = math.isqrt(bs)
     u = _uniform(key, (5, batch_size))  # tier (flat mode), group, block, sub-block, slot
@@ -536,8 +618,7 @@ def sample(
     pos = _choose(leaves, u[4], search_method)
     indices = blocks * bs + sub * k + pos
     pa_i = jnp.take_along_axis(leaves, pos[:, None], axis=1)[:, 0]
-
-    return _finish(state, params, batch_size, q, tiers, indices, pa_i)
+    return indices, _is_weights(state, params, batch_size, q, tiers, pa_i), tiers
 
 
 def _quota_tiers(q: jax.Array, batch_size: int) -> jax.Array:
@@ -546,8 +627,8 @@ def _quota_tiers(q: jax.Array, batch_size: int) -> jax.Array:
     return (draw >= q[0]).astype(jnp.int32) + (draw >= q[0] + q[1]).astype(jnp.int32)
 
 
-def _finish(state, params, batch_size, q, tiers, indices, pa_i) -> Sample:
-    """Importance weights and the gathered transitions of a drawn batch (shared by both samplers)."""
+def _is_weights(state, params, batch_size, q, tiers, pa_i) -> jax.Array:
+    """f32[B] importance weights of a drawn batch (shared by the XLA samplers; the kernel does the same)."""
     mass, sizes = tier_masses(state), tier_sizes(state)
     total = jnp.sum(mass)
     flat = params.ratio_mode == _FLAT
@@ -563,10 +644,12 @@ def _finish(state, params, batch_size, q, tiers, indices, pa_i) -> Sample:
     n_ref = jnp.where(params.is_mode == _IS_GLOBAL, state.count.astype(jnp.float32), n_group)
     w = jnp.where(ok, (n_ref * jnp.where(ok, prob, 1.0)) ** (-params.beta), 0.0)
     w = w / jnp.maximum(jnp.max(w), jnp.finfo(jnp.float32).tiny)
-    w = jnp.where(params.is_mode == _IS_OFF, 1.0, w) * ok
+    return (jnp.where(params.is_mode == _IS_OFF, 1.0, w) * ok).astype(jnp.float32)
 
+
+def _gather(state, indices, weights, tiers) -> Sample:
     transitions = jax.tree.map(lambda x: x[indices], state.storage)
-    return Sample(transitions=transitions, indices=indices, weights=w.astype(jnp.float32), tiers=tiers)
+    return Sample(transitions=transitions, indices=indices, weights=weights, tiers=tiers)
 
 
 def _sample_race(key: jax.Array, state: ReplayState, batch_size: int, params: ReplayParams) -> Sample:
@@ -596,4 +679,4 @@ def _sample_race(key: jax.Array, state: ReplayState, batch_size: int, params: Re
     pa_i = jnp.sum(column, axis=0)
     slot_tier = jnp.argmax(column > 0, axis=0).astype(jnp.int32)
     tiers = jnp.where(flat, slot_tier, strat_tier)
-    return _finish(state, params, batch_size, q, tiers, indices, pa_i)
+    return _gather(state, indices, _is_weights(state, params, batch_size, q, tiers, pa_i), tiers)

@@ -34,7 +34,7 @@ def batch_of(ids) -> dict:
 add = jax.jit(replay.add)
 update = jax.jit(replay.update_priorities)
 sample = jax.jit(replay.sample, static_argnums=2)
-sample_with = jax.jit(replay.sample, static_argnums=(2, 4))  # search_method positional
+sample_with = jax.jit(replay.sample, static_argnums=(2, 4, 5))  # search_method, impl positional
 ratios = jax.jit(replay.tier_ratios)
 quotas = jax.jit(replay.tier_quotas, static_argnums=1)
 quotas_any_batch = jax.jit(replay.tier_quotas)  # batch size traced: one compile for every size
@@ -263,8 +263,9 @@ def test_overwrite_moves_slot_between_tiers():
     np.testing.assert_array_equal(replay.tier_sizes(state), [2, 0, 1])
 
 
-@pytest.mark.parametrize("whole_refresh_max", [65_536, 0])  # every block sum per write / touched rows only
-def test_no_drift_block_masses_equal_leaves(monkeypatch, whole_refresh_max):
+# XLA path: every block sum per write / touched rows only; "auto": the CPU kernel where it applies.
+@pytest.mark.parametrize("whole_refresh_max, impl", [(65_536, "xla"), (0, "xla"), (65_536, "auto")])
+def test_no_drift_block_masses_equal_leaves(monkeypatch, whole_refresh_max, impl):
     monkeypatch.setattr(replay, "_WHOLE_REFRESH_MAX", whole_refresh_max)
     rp = replay.PRESETS["ss_per"]
     key = jax.random.key(0)
@@ -273,9 +274,9 @@ def test_no_drift_block_masses_equal_leaves(monkeypatch, whole_refresh_max):
 
     def body(state, key):
         k1, k2 = jax.random.split(key)
-        smp = replay.sample(k1, state, 64, rp)
+        smp = replay.sample(k1, state, 64, rp, impl=impl)
         td = jax.random.exponential(k2, (64,)) * 10.0 ** jax.random.uniform(k2, (64,), minval=-3, maxval=2)
-        return replay.update_priorities(state, smp.indices, td, rp, smp.tiers), None
+        return replay.update_priorities(state, smp.indices, td, rp, smp.tiers, impl=impl), None
 
     state, _ = jax.lax.scan(body, state, jax.random.split(key, 100))
     pa = np.asarray(state.pa, np.float64)
@@ -315,33 +316,36 @@ def uneven_state(params, with_m=True, index="tree"):
     return update(state, jnp.arange(33), jnp.asarray(td1, jnp.float32), params)
 
 
-@functools.partial(jax.jit, static_argnums=(2, 3, 4))
-def draw_counts(state, params, batch, n_batches, method="compare_all"):
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5))
+def draw_counts(state, params, batch, n_batches, method="compare_all", impl="auto"):
     keys = jax.random.split(jax.random.key(42), n_batches)
-    idx = jax.vmap(lambda k: replay.sample(k, state, batch, params, search_method=method).indices)(keys)
+    draw = lambda k: replay.sample(k, state, batch, params, search_method=method, impl=impl).indices
+    idx = jax.vmap(draw)(keys)
     return jnp.zeros(replay.capacity_of(state), jnp.int32).at[idx.reshape(-1)].add(1)
 
 
-# The exponential race is checked on both layouts: with block sums ("tree") and without ("none").
-SAMPLERS = [("compare_all", "tree"), ("race", "tree"), ("race", "none")]
+# The tree descent on both implementations (XLA, and "auto": the CPU kernel where it is available); the
+# exponential race on both layouts: with block sums ("tree") and without ("none").
+SAMPLERS = [("compare_all", "tree", "xla"), ("compare_all", "tree", "auto"), ("race", "tree", "auto"),
+            ("race", "none", "auto")]  # fmt: skip
 
 
-@pytest.mark.parametrize("method, index", SAMPLERS)
+@pytest.mark.parametrize("method, index, impl", SAMPLERS)
 @pytest.mark.parametrize("name", ["dqn", "per", "ss", "ss_per"])
 @pytest.mark.parametrize("with_m", [True, False])
-def test_chi_square_sampled_frequencies_match_expected_share(name, with_m, method, index):
+def test_chi_square_sampled_frequencies_match_expected_share(name, with_m, method, index, impl):
     rp = replay.PRESETS[name]
     state = uneven_state(rp, with_m, index)
     if not with_m:
         assert int(replay.tier_sizes(state)[1]) == 0
     batch, n_batches = 16, 4000
-    counts = np.asarray(draw_counts(state, rp, batch, n_batches, method))
+    counts = np.asarray(draw_counts(state, rp, batch, n_batches, method, impl))
     expected = np.asarray(batch_share(state, rp, batch), np.float64) * batch * n_batches
     assert expected.sum() == pytest.approx(batch * n_batches, rel=1e-5)
     assert np.all(counts[expected == 0] == 0)  # unwritten slots never drawn
     pos = expected > 0
     _, pvalue = stats.chisquare(counts[pos], expected[pos] * counts[pos].sum() / expected[pos].sum())
-    assert pvalue > 1e-3, (name, with_m, method, index, pvalue)
+    assert pvalue > 1e-3, (name, with_m, method, index, impl, pvalue)
 
 
 def test_chi_square_detects_a_wrong_law():
@@ -399,14 +403,14 @@ def test_stratified_batch_has_exact_quotas():
 @settings(max_examples=25, deadline=None)
 def test_never_samples_invalid_slot(tds, updates, n_updates, preset, seed, sampler):
     rp = replay.PRESETS[preset]
-    method, index = sampler
+    method, index, impl = sampler
     state = replay.init(EXAMPLE, 12, fanout=2, index=index)
     for i, d in enumerate(tds):  # one at a time: a single compiled `add`
         state = add(state, batch_of([i]), jnp.asarray([d], jnp.float32), rp)
     for k in range(n_updates):
         idx = (jnp.arange(8) * (k + 1)) % int(state.count)
         state = update(state, idx, jnp.asarray(updates, jnp.float32) * (k + 1), rp)
-    smp = sample_with(jax.random.key(seed), state, 8, rp, method)
+    smp = sample_with(jax.random.key(seed), state, 8, rp, method, impl)
     idx = np.asarray(smp.indices)
     assert np.all(np.asarray(replay.slot_tiers(state))[idx] >= 0)
     assert np.all(np.asarray(replay.slot_tiers(state))[idx] == np.asarray(smp.tiers))

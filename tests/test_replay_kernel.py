@@ -1,0 +1,172 @@
+"""The CPU kernels of `replay_kernel` against the XLA path of `replay`: same draws from the same key and
+state, the same priority update, under vmap; the impl switch, its errors and its fallback."""
+
+import functools
+import os
+import shutil
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sspdqn_jax import replay, replay_kernel
+
+EXAMPLE = {"obs": jnp.zeros((3,), jnp.float32), "reward": jnp.float32(0.0)}
+
+if shutil.which(os.environ.get("CC", "cc")) is None:  # the kernels need a C compiler; without, XLA only
+    pytest.skip("no C compiler: replay falls back to the XLA path", allow_module_level=True)
+if os.environ.get("SSPDQN_CPU_KERNEL") == "0":
+    pytest.skip("CPU kernels disabled by SSPDQN_CPU_KERNEL=0", allow_module_level=True)
+
+
+def test_kernels_build_and_register():
+    assert replay_kernel.available(), replay_kernel.status()
+    assert "compiled" in replay_kernel.status()
+
+
+def random_state(params, capacity, seed, fill=None):
+    """A buffer with `fill` slots written (uneven tiers), then every slot updated with new TD errors."""
+    rng = np.random.default_rng(seed)
+    n = capacity if fill is None else fill
+    state = replay.init(EXAMPLE, capacity)
+    tr = {
+        "obs": jnp.asarray(rng.normal(size=(n, 3)), jnp.float32),
+        "reward": jnp.arange(n, dtype=jnp.float32),
+    }
+    state = jax.jit(replay.add)(state, tr, jnp.asarray(rng.exponential(0.5, n), jnp.float32), params)
+    td = jnp.asarray(rng.exponential(0.5, n) * 10.0 ** rng.uniform(-2, 1, n), jnp.float32)
+    return jax.jit(replay.update_priorities, static_argnames="impl")(
+        state, jnp.arange(n), td, params, impl="xla"
+    )
+
+
+sample_impl = jax.jit(replay.sample, static_argnames=("batch_size", "impl"))
+update_impl = jax.jit(replay.update_priorities, static_argnames="impl")
+
+
+@pytest.mark.parametrize("name", ["dqn", "per", "ss", "ss_per"])
+@pytest.mark.parametrize("capacity, fill", [(10_000, None), (1000, 700), (80, 50)])
+def test_kernel_draws_what_xla_draws(name, capacity, fill):
+    rp = replay.PRESETS[name]
+    if name == "ss_per":
+        rp = rp.replace(is_mode=jnp.int32(replay.IS_MODES["global"]), beta=jnp.float32(0.7))
+    state = random_state(rp, capacity, seed=capacity, fill=fill)
+    same = []
+    for i in range(8):
+        key = jax.random.key(i)
+        a = sample_impl(key, state, batch_size=64, params=rp, impl="xla")
+        b = sample_impl(key, state, batch_size=64, params=rp, impl="kernel")
+        np.testing.assert_array_equal(a.tiers, b.tiers)
+        eq = np.asarray(a.indices) == np.asarray(b.indices)
+        same.append(eq.mean())
+        np.testing.assert_allclose(np.asarray(a.weights)[eq], np.asarray(b.weights)[eq], rtol=2e-6)
+        np.testing.assert_array_equal(b.transitions["reward"], np.asarray(state.storage["reward"])[b.indices])
+    # Block sums are summed in another order (rounding), so a uniform within an ulp of a boundary may
+    # pick the neighbour; with alpha = 0 every mass is an integer and the draws must be identical.
+    assert np.mean(same) >= (1.0 if name in ("dqn", "ss") else 0.99), same
+
+
+@pytest.mark.parametrize("retier", [1.0, 0.0])
+@pytest.mark.parametrize("with_tiers", [True, False])
+def test_kernel_update_equals_xla(retier, with_tiers):
+    rp = replay.PRESETS["ss_per"].replace(retier=jnp.float32(retier))
+    state = random_state(rp, 1000, seed=3, fill=800)
+    smp = sample_impl(jax.random.key(1), state, batch_size=64, params=rp, impl="xla")
+    idx = smp.indices.at[5].set(smp.indices[9]).at[40].set(999)  # a duplicate and an unwritten slot
+    td = jax.random.normal(jax.random.key(2), (64,)) * 2.0
+    tiers = smp.tiers if with_tiers else None
+    a = update_impl(state, idx, td, rp, tiers, impl="xla")
+    b = update_impl(state, idx, td, rp, tiers, impl="kernel")
+    for field in ("priority", "pa", "tier_count", "max_priority", "insert_pos", "count"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+    np.testing.assert_allclose(a.block_mass, b.block_mass, rtol=2e-6)
+    np.testing.assert_allclose(a.tier_mean_td, b.tier_mean_td, rtol=2e-6)
+    assert not np.array_equal(a.pa, state.pa)  # the update did something
+    np.testing.assert_allclose(b.block_mass, np.asarray(b.pa, np.float64).sum(-1), rtol=2e-6)
+
+
+def test_kernel_under_nested_vmap_equals_each_alone():
+    names = ["dqn", "per", "ss", "ss_per"]
+    params = replay.stack_params([replay.PRESETS[n] for n in names])
+    states = [random_state(replay.PRESETS[n], 300, seed=i) for i, n in enumerate(names)]
+    stack = jax.tree.map(lambda *x: jnp.stack(x).reshape((2, 2) + x[0].shape), *states)
+    params = jax.tree.map(lambda x: x.reshape((2, 2) + x.shape[1:]), params)
+    keys = jax.random.split(jax.random.key(0), 4).reshape(2, 2)
+
+    def step(key, state, rp):
+        smp = replay.sample(key, state, 16, rp, impl="kernel")
+        td = jnp.linspace(0.0, 2.0, 16)
+        new = replay.update_priorities(state, smp.indices, td, rp, smp.tiers, impl="kernel")
+        return smp.indices, smp.weights, new.pa, new.block_mass, new.tier_mean_td
+
+    out = jax.jit(jax.vmap(jax.vmap(step)))(keys, stack, params)
+    for i in range(4):
+        r, c = divmod(i, 2)
+        rp = jax.tree.map(lambda x, r=r, c=c: x[r, c], params)
+        alone = jax.jit(step)(keys[r, c], states[i], rp)
+        for x, y in zip(alone, out, strict=True):
+            np.testing.assert_array_equal(x, y[r, c])
+
+
+def test_impl_switch_errors():
+    rp = replay.PRESETS["ss_per"]
+    state = random_state(rp, 100, seed=0)
+    key = jax.random.key(0)
+    with pytest.raises(ValueError, match="impl must be one of"):
+        replay.sample(key, state, 8, rp, impl="c")
+    with pytest.raises(ValueError, match="impl must be one of"):
+        replay.update_priorities(state, jnp.arange(4), jnp.ones(4), rp, impl="fast")
+    with pytest.raises(ValueError, match='impl="kernel" cannot'):
+        replay.sample(key, state, 8, rp, search_method="scan", impl="kernel")
+    with pytest.raises(ValueError, match='impl="kernel" cannot'):
+        replay.sample(key, state, 8, rp, search_method="race", impl="kernel")
+    with pytest.raises(ValueError, match='impl="kernel" cannot'):
+        replay.sample(jax.random.key(0, impl="rbg"), state, 8, rp, impl="kernel")
+    big = replay_kernel.MAX_UPDATE + 1
+    with pytest.raises(ValueError, match='impl="kernel" cannot'):
+        replay.update_priorities(
+            replay.init(EXAMPLE, big), jnp.arange(big), jnp.ones(big), rp, impl="kernel"
+        )  # fmt: skip
+    # "auto" takes the XLA path where the kernel does not apply, with the same law (tested elsewhere).
+    smp = jax.jit(functools.partial(replay.sample, search_method="scan"), static_argnums=2)(key, state, 8, rp)
+    assert smp.indices.shape == (8,)
+
+
+SCRIPT = """
+import jax, jax.numpy as jnp
+from sspdqn_jax import replay, replay_kernel
+rp = replay.PRESETS["ss_per"]
+st = replay.add(replay.init({"r": jnp.float32(0)}, 64), {"r": jnp.arange(64.0)}, jnp.linspace(0, 1, 64), rp)
+s = jax.jit(replay.sample, static_argnums=2)(jax.random.key(0), st, 8, rp)
+print(replay_kernel.available(), int(s.indices.sum()), replay_kernel.status())
+try:
+    replay.sample(jax.random.key(0), st, 8, rp, impl="kernel")
+except RuntimeError as e:
+    print("RuntimeError", e)
+"""
+
+
+@pytest.mark.parametrize("env", [{"SSPDQN_CPU_KERNEL": "0"}, {"CC": "/nonexistent/cc"}])
+def test_without_kernels_auto_falls_back_to_xla(env, tmp_path):
+    # A fresh process (the kernels are tried once per process), with an empty kernel cache.
+    env = os.environ | env | {"SSPDQN_KERNEL_CACHE": str(tmp_path), "JAX_PLATFORMS": "cpu"}
+    done = subprocess.run(
+        [sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    first, second = done.stdout.strip().splitlines()[-2:]
+    assert first.startswith("False ")
+    assert second.startswith('RuntimeError impl="kernel": CPU kernels ')
+    assert ("disabled by SSPDQN_CPU_KERNEL=0" if "SSPDQN_CPU_KERNEL" in env else "/nonexistent/cc") in second
+    # The same draw as the XLA path in this process.
+    rp = replay.PRESETS["ss_per"]
+    st = replay.add(
+        replay.init({"r": jnp.float32(0)}, 64), {"r": jnp.arange(64.0)}, jnp.linspace(0, 1, 64), rp
+    )
+    want = jax.jit(replay.sample, static_argnums=(2, 4, 5))(
+        jax.random.key(0), st, 8, rp, "compare_all", "xla"
+    )
+    assert int(first.split()[1]) == int(want.indices.sum())
