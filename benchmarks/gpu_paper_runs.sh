@@ -11,6 +11,7 @@
 #   STAGE=gis SEEDS=20 bash benchmarks/gpu_paper_runs.sh  # the same with 20 seeds (pairs with the lidar20 runs)
 #   STAGE=grid20 bash benchmarks/gpu_paper_runs.sh   # grid, paper assignment, 20 seeds, alone (set no TL)
 #   STAGE=timing bash benchmarks/gpu_paper_runs.sh   # replay + train-step timings alone (no training runs)
+#   STAGE=profile bash benchmarks/gpu_paper_runs.sh  # per-kernel profile of the replay step, then STAGE=timing's
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -80,6 +81,14 @@ case $STAGE in
         --batch 64 --iters 200 --repeats 3 --methods compare_all --no-flashbax --vmap-max-capacity 0 \
         --out $Q/replay-$d > $Q/replay-$d.log 2>&1); echo "replay $d rc=$?"
     done
+    timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
+      --race --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
+    tail -n 30 $Q/*.log ;;
+  profile)
+    # Session 6: per-kernel GPU profile of the replay step, then the replay and train-step timings.
+    timeout 150 python benchmarks/gpu/profile_replay.py --out $Q/profile > $Q/profile.log 2>&1; echo "profile rc=$?"
+    rm -rf $Q/profile/trace_*
+    replay_times 200 ${CAPS:-10000,1000000}
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
       --race --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 30 $Q/*.log ;;

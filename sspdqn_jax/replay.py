@@ -577,7 +577,12 @@ def _use_kernel(impl: str, state: ReplayState, fits: bool, what: str) -> bool:
             raise ValueError(f'impl="kernel" cannot {what} on this buffer or with these options')
         if not replay_kernel.available():
             raise RuntimeError(f'impl="kernel": CPU kernels {replay_kernel.status()}')
-    return impl != "xla" and fits and replay_kernel.available()
+    # "auto" only where the default backend is the CPU: GPU programs never carry the custom call.
+    return impl == "kernel" or (impl == "auto" and fits and _cpu_default() and replay_kernel.available())
+
+
+def _cpu_default() -> bool:
+    return jax.default_backend() == "cpu"
 
 
 def _draw_kernel(key, state, params, batch_size):
