@@ -86,6 +86,7 @@ case $STAGE in
     tail -n 30 $Q/*.log ;;
   profile)
     # Session 6: per-kernel GPU profile of the replay step, then the replay and train-step timings.
+    mkdir -p $Q
     timeout 150 python benchmarks/gpu/profile_replay.py --out $Q/profile > $Q/profile.log 2>&1; echo "profile rc=$?"
     rm -rf $Q/profile/trace_*
     replay_times 200 ${CAPS:-10000,1000000}
