@@ -85,22 +85,26 @@ def time_interleaved(cases: list[Case], key, repeats: int) -> None:
 # ---------------------------------------------------------------- ours
 
 
-def split_method(spec: str) -> tuple[str, str]:
-    """'race:none' -> ('race', 'none'): search method of `sample`, index of `init` (default 'tree')."""
+def split_method(spec: str) -> tuple[str, str, str]:
+    """'race:none' -> ('race', 'none', 'auto'), 'compare_all@xla' -> ('compare_all', 'tree', 'xla'): search
+    method of `sample`, index of `init` (default 'tree'), impl of sample/update_priorities (default 'auto':
+    the compiled kernel of the backend where it applies)."""
+    spec, _, impl = spec.partition("@")
     method, _, index = spec.partition(":")
-    return method, index or "tree"
+    return method, index or "tree", impl or "auto"
 
 
 def ours_runner(batch: int, iters: int, spec: str, rb=replay):
     """Scan of sample + update_priorities; `rb` is the replay module (another version for ab_replay.py)."""
-    method, _ = split_method(spec)
+    method, _, impl = split_method(spec)
+    kw = {} if impl == "auto" else {"impl": impl}  # older versions (ab_replay.py) have no impl argument
 
     def step(carry, key):
         state, rp, acc = carry
         k1, k2 = jax.random.split(key)
-        smp = rb.sample(k1, state, batch, rp, search_method=method)
+        smp = rb.sample(k1, state, batch, rp, search_method=method, **kw)
         td = fake_td(k2, smp.transitions, batch)
-        state = rb.update_priorities(state, smp.indices, td, rp, smp.tiers)
+        state = rb.update_priorities(state, smp.indices, td, rp, smp.tiers, **kw)
         return (state, rp, acc + checksum(smp.transitions) + jnp.sum(smp.weights)), None
 
     def run(carry, key):
@@ -117,6 +121,17 @@ def ours_filled(key, example, capacity: int, rp, index: str = "tree", rb=replay)
     state = fill(state, random_batch(k1, example, capacity), jax.random.exponential(k2, (capacity,)), rp)
     update = jax.jit(rb.update_priorities, donate_argnums=0)
     return update(state, jnp.arange(capacity), jax.random.exponential(k3, (capacity,)), rp)
+
+
+def replay_impl_used(impl: str, method: str, index: str) -> str:
+    """What impl='auto'/'kernel' runs here: the backend's compiled kernel, or the XLA path."""
+    if method != "compare_all" or index != "tree":
+        return "XLA path"
+    if jax.default_backend() == "cpu":
+        from sspdqn_jax import replay_kernel
+
+        return "C kernel" if replay_kernel.available() else f"XLA path: C kernel {replay_kernel.status()}"
+    return "Pallas kernel" if jax.default_backend() == "gpu" else "XLA path"
 
 
 # ---------------------------------------------------------------- uniform ring buffer
@@ -205,8 +220,9 @@ def main() -> None:
     ap.add_argument(
         "--methods",
         default="compare_all,scan",
-        help="search methods of replay.sample, ':none' for a buffer without block index "
-        "(e.g. compare_all,race,race:none); the first runs for every preset, the others for ss_per",
+        help="search methods of replay.sample, ':none' for a buffer without block index, '@xla' for the XLA "
+        "path instead of the backend's compiled kernel (e.g. compare_all,compare_all@xla,race,race:none); "
+        "the first runs for every preset, the others for ss_per",
     )
     ap.add_argument("--race-max-capacity", type=int, default=100_000, help="race rows up to this capacity")
     ap.add_argument("--vmap-max-capacity", type=int, default=100_000, help="vmapped-presets row up to this")
@@ -254,7 +270,7 @@ def main() -> None:
             for m_i, spec in enumerate(methods):
                 if m_i > 0 and name != "ss_per":
                     continue
-                method, index = split_method(spec)
+                method, index, impl = split_method(spec)
                 if method == "race" and capacity > args.race_max_capacity:
                     continue
                 if index not in box:  # one filled buffer per index layout, shared by every preset
@@ -270,6 +286,9 @@ def main() -> None:
 
                 note = f"searchsorted {method}" if method != "race" else "exponential race"
                 note += "" if index == "tree" else ", no block index"
+                note += f", impl={impl}" + (
+                    f" ({replay_impl_used(impl, method, index)})" if impl != "xla" else ""
+                )
                 cases.append(Case(f"ours {name}", note, run, get, put))
 
         if capacity <= args.vmap_max_capacity:

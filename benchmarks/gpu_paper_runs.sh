@@ -87,9 +87,10 @@ case $STAGE in
   profile)
     # Session 6: per-kernel GPU profile of the replay step, then the replay and train-step timings.
     mkdir -p $Q
+    timeout 100 python benchmarks/gpu/check_kernels.py > $Q/check.log 2>&1; echo "check rc=$?"
     timeout 150 python benchmarks/gpu/profile_replay.py --out $Q/profile > $Q/profile.log 2>&1; echo "profile rc=$?"
     rm -rf $Q/profile/trace_*
-    replay_times 200 ${CAPS:-10000,1000000}
+    replay_times 240 ${CAPS:-10000,1000000} ,compare_all@xla
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
       --race --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 30 $Q/*.log ;;

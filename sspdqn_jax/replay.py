@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from sspdqn_jax import replay_kernel
+from sspdqn_jax import replay_gpu, replay_kernel
 from sspdqn_jax.replay_params import (
     IS_MODES,
     NUM_TIERS,
@@ -355,19 +355,28 @@ def update_priorities(
     """
     indices = jnp.asarray(indices, jnp.int32)
     td_errors = jnp.asarray(td_errors, jnp.float32)
-    if _use_kernel(impl, state, indices.shape[0] <= replay_kernel.MAX_UPDATE, "update"):
+    n = indices.shape[0]
+    gpu_fits = n <= replay_gpu.MAX_UPDATE and replay_gpu.fits(math.isqrt(state.priority.shape[1]), n)
+    branches = _kernel_branches(impl, state, n <= replay_kernel.MAX_UPDATE, gpu_fits, "update")
+    if branches:
         tiers_in = jnp.full(indices.shape, -1, jnp.int32) if tiers is None else jnp.asarray(tiers, jnp.int32)
         args = (state, indices, td_errors, tiers_in, params)
-        return jax.lax.platform_dependent(*args, cpu=_update_kernel, default=_update_xla)
+        fns = {p: functools.partial(_update_kernel, backend=p) for p in branches}
+        return jax.lax.platform_dependent(*args, **fns, default=_update_xla)
     return _update_xla(state, indices, td_errors, tiers, params)
 
 
-def _update_kernel(state, indices, td, tiers, params) -> ReplayState:
+def _update_kernel(state, indices, td, tiers, params, backend, interpret=False) -> ReplayState:
+    """update_priorities by the compiled kernel of `backend` ("cpu": C, "cuda": Pallas)."""
     vec = jnp.stack([params.alpha, params.epsilon, params.tau_h, params.tau_l, params.retier])
-    vec = vec.astype(jnp.float32)
-    prio, pa, bm, tc, mp, mt = replay_kernel.update_call(
+    call = (
+        replay_kernel.update_call
+        if backend == "cpu"
+        else functools.partial(replay_gpu.update_call, interpret=interpret)
+    )
+    prio, pa, bm, tc, mp, mt = call(
         state.priority, state.pa, state.block_mass, state.tier_count, state.max_priority,
-        state.tier_mean_td, indices, td, tiers, vec,
+        state.tier_mean_td, indices, td, tiers, vec.astype(jnp.float32),
     )  # fmt: skip
     return state.replace(priority=prio, pa=pa, block_mass=bm, tier_count=tc, max_priority=mp, tier_mean_td=mt)
 
@@ -547,7 +556,7 @@ def sample(
     if impl not in _IMPLS:
         raise ValueError(f"impl must be one of {_IMPLS}, got {impl!r}")
     if search_method == "race":
-        _use_kernel(impl, state, False, "sample with search_method='race'")
+        _kernel_branches(impl, state, False, False, "sample with search_method='race'")
         return _sample_race(key, state, batch_size, params)
     if state.index == "none":
         raise ValueError(
@@ -556,42 +565,53 @@ def sample(
     n_blocks, bs = state.priority.shape
     k = math.isqrt(bs)
     fits = search_method == "compare_all" and _plain_threefry(key, 5 * batch_size)
-    fits = fits and max(k, n_blocks // k) <= replay_kernel.MAX_ROW
-    if _use_kernel(impl, state, fits, "sample (needs search_method='compare_all' and a threefry key)"):
-        args = (key, state, params)
-        fn = functools.partial(_draw_kernel, batch_size=batch_size)
+    cpu_fits = fits and max(k, n_blocks // k) <= replay_kernel.MAX_ROW
+    gpu_fits = fits and replay_gpu.fits(k, batch_size)
+    what = "sample (needs search_method='compare_all' and a threefry key)"
+    branches = _kernel_branches(impl, state, cpu_fits, gpu_fits, what)
+    if branches:
+        fns = {p: functools.partial(_draw_kernel, batch_size=batch_size, backend=p) for p in branches}
         xla = functools.partial(_draw_tree, batch_size=batch_size, search_method=search_method)
-        indices, weights, tiers = jax.lax.platform_dependent(*args, cpu=fn, default=xla)
+        indices, weights, tiers = jax.lax.platform_dependent(key, state, params, **fns, default=xla)
     else:
         indices, weights, tiers = _draw_tree(key, state, params, batch_size, search_method)
     return _gather(state, indices, weights, tiers)
 
 
-def _use_kernel(impl: str, state: ReplayState, fits: bool, what: str) -> bool:
-    """Static choice of the CPU kernel: `fits` = the call's shapes and options are ones it handles."""
+def _kernel_branches(impl: str, state: ReplayState, cpu_fits: bool, gpu_fits: bool, what: str) -> tuple:
+    """Static choice of compiled kernels: the platforms ("cpu": C via XLA FFI, "cuda": Pallas/Triton) whose
+    kernel runs this call; the others (and every platform when empty) take the XLA path. `*_fits`: the
+    call's shapes and options are ones that kernel handles. "auto" uses the default backend's kernel only,
+    so a program never carries a custom call for another platform; "kernel" demands it."""
     if impl not in _IMPLS:
         raise ValueError(f"impl must be one of {_IMPLS}, got {impl!r}")
-    fits = fits and state.index == "tree"
-    if impl == "kernel":
-        if not fits:
-            raise ValueError(f'impl="kernel" cannot {what} on this buffer or with these options')
-        if not replay_kernel.available():
+    if impl == "xla" or state.index != "tree":
+        if impl == "kernel":
+            raise ValueError(f'impl="kernel" cannot {what} on a buffer made with index="none"')
+        return ()
+    backend = jax.default_backend()
+    cpu = cpu_fits and backend == "cpu" and replay_kernel.available()
+    gpu = gpu_fits and backend == "gpu"
+    if impl == "kernel" and not (cpu or gpu):
+        if backend == "cpu" and cpu_fits:
             raise RuntimeError(f'impl="kernel": CPU kernels {replay_kernel.status()}')
-    # "auto" only where the default backend is the CPU: GPU programs never carry the custom call.
-    return impl == "kernel" or (impl == "auto" and fits and _cpu_default() and replay_kernel.available())
+        raise ValueError(f'impl="kernel" cannot {what} with these shapes or options on {backend}')
+    return ("cpu",) * cpu + ("cuda",) * gpu
 
 
-def _cpu_default() -> bool:
-    return jax.default_backend() == "cpu"
-
-
-def _draw_kernel(key, state, params, batch_size):
+def _draw_kernel(key, state, params, batch_size, backend, interpret=False):
+    """(indices, weights, tiers) by the compiled kernel of `backend` ("cpu": C, "cuda": Pallas)."""
     data = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
     vec = jnp.concatenate(
         [jnp.stack([params.ratio_mode.astype(jnp.float32)]), params.fixed_ratios,
          jnp.stack([params.rho_min, params.is_mode.astype(jnp.float32), params.beta])]
     )  # fmt: skip
-    return replay_kernel.sample_call(
+    call = (
+        replay_kernel.sample_call
+        if backend == "cpu"
+        else functools.partial(replay_gpu.sample_call, interpret=interpret)
+    )
+    return call(
         data.astype(jnp.uint32), state.pa, state.block_mass, state.tier_count, state.count,
         state.tier_mean_td, vec.astype(jnp.float32), batch_size,
     )  # fmt: skip

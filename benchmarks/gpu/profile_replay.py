@@ -2,8 +2,8 @@
 
     python benchmarks/gpu/profile_replay.py --out DIR [--capacity 10000] [--iters 50]
 
-For the uniform ring buffer and the ss_per rows of bench_replay.py (tree descent; exponential race without
-block index), runs one jitted lax.scan of `--iters` steps under the profiler, then sums the device events
+For the uniform ring buffer and the ss_per rows of bench_replay.py (tree descent by the backend's compiled
+kernel and by the XLA path; exponential race without block index), runs one jitted lax.scan of `--iters` steps under the profiler, then sums the device events
 of the trace by kernel name. Writes DIR/profile_replay.md (tables: kernel, launches per step, us per step)
 and the compiled HLO of each scan body (DIR/hlo_*.txt) so the kernels can be traced back to ops.
 """
@@ -60,7 +60,14 @@ def main() -> None:
     rp = replay.PRESETS["ss_per"]
     cases = {
         "uniform": (br.uniform_runner(B, T), (br.random_batch(key, ex, cap), jnp.int32(cap), jnp.float32(0))),
-        "ss_per_tree": (br.ours_runner(B, T, "compare_all"), (br.ours_filled(key, ex, cap, rp), rp, 0.0)),
+        "ss_per_tree_kernel": (
+            br.ours_runner(B, T, "compare_all"),
+            (br.ours_filled(key, ex, cap, rp), rp, 0.0),
+        ),
+        "ss_per_tree_xla": (
+            br.ours_runner(B, T, "compare_all@xla"),
+            (br.ours_filled(key, ex, cap, rp), rp, 0.0),
+        ),
         "ss_per_race_none": (
             br.ours_runner(B, T, "race:none"),
             (br.ours_filled(key, ex, cap, rp, "none"), rp, 0.0),

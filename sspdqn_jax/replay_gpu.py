@@ -1,0 +1,262 @@
+"""Pallas (Triton) GPU kernels for the replay step: `replay.sample` and `replay.update_priorities` as one
+kernel each.
+
+On a GPU the XLA path of the replay step is ~34 kernels a step at ~1.5 us each (per-kernel profile,
+benchmarks/RESULTS-replay.md, session 6), against ~7 for a uniform buffer: launch bound, not work bound.
+These two kernels do the same arithmetic as the XLA path and as the CPU kernels (kernels/replay_cpu.c):
+one program per buffer (vmap adds a grid axis), the batch's draws in the lanes of [B] vectors, every
+tree level a sequential prefix chain over gathered children (monotone, flat exactly over zero masses, as
+`replay._choose` needs), the uniforms from an in-kernel threefry-2x32 equal to `jax.random.uniform`'s.
+
+Static limits (larger shapes take the XLA path): fan-out k <= MAX_FANOUT (capacity up to 65,536 slots at
+the default fan-out), batch a power of two <= MAX_BATCH (Triton vectors), update mini-batches of at most
+MAX_UPDATE draws (the duplicate check is a [n, n] tile). `interpret=True` runs the kernels on any backend
+(slowly), which is how the tests check them on a CPU.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.experimental import pallas as pl
+
+try:  # Triton-specific loads/stores with masks; absent on some jaxlib builds
+    from jax.experimental.pallas import triton as plgpu
+except ImportError:  # pragma: no cover
+    plgpu = None
+
+MAX_FANOUT = 16
+MAX_BATCH = 1024
+MAX_UPDATE = 128
+_NT = 3
+_FLAT, _FIXED = 0, 1
+_IS_OFF, _IS_GLOBAL = 0, 2
+_TINY = float(jnp.finfo(jnp.float32).tiny)
+# Strongly typed int32 constants 0, 1, 2 (tier labels) and 0: the Triton lowering wants matching types.
+_I = tuple(np.int32(v) for v in (0, 1, 2, 0))
+
+
+def fits(k: int, batch: int) -> bool:
+    return plgpu is not None and k <= MAX_FANOUT and batch <= MAX_BATCH and batch & (batch - 1) == 0
+
+
+def _rotl(x, r: int):
+    return (x << jnp.uint32(r)) | (x >> jnp.uint32(32 - r))
+
+
+def _uniforms(k1, k2, counter):
+    """jax.random.uniform(key, shape).ravel()[counter] for a threefry key (partitionable counters)."""
+    ks = (k1, k2, k1 ^ k2 ^ jnp.uint32(0x1BD11BDA))
+    x1, x2 = jnp.zeros_like(counter) + ks[0], counter + ks[1]
+    for i in range(5):
+        for r in ((13, 15, 26, 6), (17, 29, 16, 24))[i % 2]:
+            x1 = x1 + x2
+            x2 = _rotl(x2, r) ^ x1
+        x1 = x1 + ks[(i + 1) % 3]
+        x2 = x2 + ks[(i + 2) % 3] + jnp.uint32(i + 1)
+    bits = ((x1 ^ x2) >> jnp.uint32(9)) | jnp.uint32(0x3F800000)
+    return jax.lax.bitcast_convert_type(bits, jnp.float32) - jnp.float32(1.0)
+
+
+def _choose(xs, u):
+    """replay._choose over children masses xs (a list of [B] vectors): sequential chain, count, clamp."""
+    cs = [xs[0]]
+    for x in xs[1:]:
+        cs.append(cs[-1] + x)
+    total = cs[-1]
+    target = u * total
+    i = sum((c <= target).astype(jnp.int32) for c in cs)
+    last = sum((c < total).astype(jnp.int32) for c in cs)
+    return jnp.minimum(i, last)
+
+
+def _sum(xs):
+    out = xs[0]
+    for x in xs[1:]:
+        out = out + x
+    return out
+
+
+def _ratios_quotas(mass, sizes, mean_td, prm, batch):
+    """replay.tier_ratios and replay.tier_quotas on scalars (lists of three)."""
+    mode, fixed, rho_min = prm[0], prm[1:4], prm[4]
+    total = (mass[0] + mass[1]) + mass[2]
+    sm = (mean_td[0] + mean_td[1]) + mean_td[2]
+    ne = [s > 0 for s in sizes]
+    strat = []
+    for t in range(_NT):
+        e = jnp.where(sm > 0, mean_td[t] / jnp.where(sm > 0, sm, 1.0), jnp.float32(1.0 / _NT))
+        e = jnp.maximum(e, rho_min)
+        strat.append(jnp.where(ne[t], jnp.where(mode == _FIXED, fixed[t], e), 0.0))
+    s = (strat[0] + strat[1]) + strat[2]
+    n_ne = sum(n.astype(jnp.int32) for n in ne)
+    rho = []
+    for t in range(_NT):
+        st = jnp.where(
+            s > 0, strat[t] / jnp.where(s > 0, s, 1.0), ne[t].astype(jnp.float32) / jnp.maximum(n_ne, 1)
+        )
+        fl = jnp.where(total > 0, mass[t] / jnp.where(total > 0, total, 1.0), 0.0)
+        rho.append(jnp.where(mode == _FLAT, fl, st))
+    x = [r * batch for r in rho]
+    base = [jnp.floor(v).astype(jnp.int32) for v in x]
+    frac = [jnp.where(rho[t] > 0, x[t] - base[t], -1.0) for t in range(_NT)]
+    left = batch - (base[0] + base[1] + base[2])
+    q = []
+    for j in range(_NT):
+        rank = sum(
+            ((frac[i] > frac[j]) | ((frac[i] == frac[j]) & (i < j))).astype(jnp.int32) for i in range(_NT)
+        )
+        q.append(base[j] + ((rank < left) & (rho[j] > 0)).astype(jnp.int32))
+    rmax = jnp.maximum(jnp.maximum(rho[0], rho[1]), rho[2])
+    amax = jnp.where(rho[0] == rmax, _I[0], jnp.where(rho[1] == rmax, _I[1], _I[2]))
+    short = (batch - (q[0] + q[1] + q[2])) * (rmax > 0).astype(jnp.int32)
+    q = [q[t] + jnp.where(amax == _I[t], short, _I[3]) for t in range(_NT)]
+    return total, q
+
+
+def _pick(vals, t):
+    """vals[t] for a vector of tier labels t (vals: three scalars or vectors)."""
+    return jnp.where(t == _I[0], vals[0], jnp.where(t == _I[1], vals[1], vals[2]))
+
+
+def _sample_kernel(
+    key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, prm_ref, idx_ref, w_ref, tier_ref, *, nb, k
+):
+    batch = idx_ref.shape[0]
+    bs, groups = k * k, nb // k
+    prm = [prm_ref[i] for i in range(7)]
+    mode, is_mode, beta = prm[0], prm[5], prm[6]
+    sizes = [tc_ref[t] for t in range(_NT)]
+    mean_td = [mt_ref[t] for t in range(_NT)]
+    count = cnt_ref[0].astype(jnp.float32)
+    lanes = jnp.arange(batch, dtype=jnp.int32)
+    # Tier masses: each tier's block sums, gathered in lanes of `batch` and summed lane-wise, then across.
+    mass = []
+    for t in range(_NT):
+        acc = jnp.zeros((batch,), jnp.float32)
+        for start in range(0, nb, batch):
+            j = start + lanes
+            acc = acc + jnp.where(j < nb, bm_ref[t * nb + jnp.minimum(j, nb - 1)], 0.0)
+        mass.append(jnp.sum(acc))
+    total, q = _ratios_quotas(mass, sizes, mean_td, prm, batch)
+
+    ctr = lanes.astype(jnp.uint32)
+    k1, k2 = key_ref[0], key_ref[1]
+    u = [_uniforms(k1, k2, ctr + jnp.uint32(r * batch)) for r in range(5)]
+    flat = mode == _FLAT
+    flat_tier = _choose([jnp.zeros((batch,), jnp.float32) + m for m in mass], u[0])
+    strat_tier = (lanes >= q[0]).astype(jnp.int32) + (lanes >= q[0] + q[1]).astype(jnp.int32)
+    tier = jnp.where(flat, flat_tier, strat_tier)
+
+    row0 = tier * nb  # block sums of the draw's tier start here
+    group_mass = [_sum([bm_ref[row0 + g * k + j] for j in range(k)]) for g in range(groups)]
+    group = _choose(group_mass, u[1])
+    block = group * k + _choose([bm_ref[row0 + group * k + j] for j in range(k)], u[2])
+    leaf0 = (row0 + block) * bs
+    sub = _choose([_sum([pa_ref[leaf0 + i * k + j] for j in range(k)]) for i in range(k)], u[3])
+    pos = _choose([pa_ref[leaf0 + sub * k + j] for j in range(k)], u[4])
+    pa_i = pa_ref[leaf0 + sub * k + pos]
+
+    # replay._is_weights.
+    ok = pa_i > 0
+    m_t = _pick(mass, tier)
+    n_group = jnp.where(flat, count, _pick(sizes, tier).astype(jnp.float32))
+    m_group = jnp.where(flat, total, m_t)
+    p_local = pa_i / jnp.where(m_group > 0, m_group, 1.0)
+    q_t = _pick(q, tier).astype(jnp.float32)
+    share = jnp.where(flat, p_local, q_t / batch * pa_i / jnp.where(m_t > 0, m_t, 1.0))
+    prob = jnp.where(is_mode == _IS_GLOBAL, share, p_local)
+    n_ref = jnp.where(is_mode == _IS_GLOBAL, count, n_group)
+    w = jnp.where(ok, jnp.exp(-beta * jnp.log(n_ref * jnp.where(ok, prob, 1.0))), 0.0)
+    w = w / jnp.maximum(jnp.max(w), _TINY)
+    w = jnp.where(is_mode == _IS_OFF, 1.0, w) * ok.astype(jnp.float32)
+
+    idx_ref[...] = block * bs + sub * k + pos
+    w_ref[...] = w
+    tier_ref[...] = tier
+
+
+def sample_call(
+    key_data, pa, block_mass, tier_count, count, tier_mean_td, params_vec, batch_size, interpret=False
+):
+    """(indices i32[B], weights f32[B], tiers i32[B]) by the sample kernel; see replay._draw_kernel."""
+    _, nb, bs = pa.shape
+    k = int(round(bs**0.5))
+    kernel = functools.partial(_sample_kernel, nb=nb, k=k)
+    out = (
+        jax.ShapeDtypeStruct((batch_size,), jnp.int32),
+        jax.ShapeDtypeStruct((batch_size,), jnp.float32),
+        jax.ShapeDtypeStruct((batch_size,), jnp.int32),
+    )
+    extra = {} if interpret else {"compiler_params": plgpu.CompilerParams(num_warps=2, num_stages=1)}
+    call = pl.pallas_call(kernel, out_shape=out, interpret=interpret, name="sspdqn_replay_sample", **extra)
+    return call(
+        key_data.astype(jnp.uint32), pa.reshape(-1), block_mass.reshape(-1), tier_count,
+        count.reshape(1), tier_mean_td, params_vec,
+    )  # fmt: skip
+
+
+def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, prm_ref,
+                   prio_ref, pa_ref, bm_ref, tc_ref, mp_ref, mt_ref, *, nb, bs, interpret):  # fmt: skip
+    # The state inputs are aliased to the outputs: everything is read and written through the output refs
+    # (in program order), so no load can be moved past a store to the same memory.
+    del prio_in, pa_in, bm_in, tc_in, mp_in, mt_in
+    n = idx_ref.shape[0]
+    slots = nb * bs
+    alpha, eps, tau_h, tau_l, retier = (prm_ref[i] for i in range(5))
+    idx = idx_ref[...]
+    d = jnp.abs(td_ref[...])
+    given = tiers_ref[...]
+    # Reads before any write (the XLA path gathers, then scatters).
+    member = [pa_ref[t * slots + idx] > 0 for t in range(_NT)]
+    valid = member[0] | member[1] | member[2]
+    cur = jnp.where(member[0], _I[0], jnp.where(member[1], _I[1], jnp.where(member[2], _I[2], _I[0])))
+    old = jnp.where(given < 0, cur, given)
+    for t in range(_NT):  # eq. (2) input
+        hit = valid & (old == _I[t])
+        n_t = jnp.sum(hit.astype(jnp.int32))
+        s_t = jnp.sum(jnp.where(hit, d, 0.0))
+        mt_ref[t] = jnp.where(n_t > 0, s_t / jnp.maximum(n_t, 1).astype(jnp.float32), mt_ref[t])
+    later_same = (idx[None, :] == idx[:, None]) & (jnp.arange(n)[None, :] > jnp.arange(n)[:, None])
+    writes = valid & (jnp.sum(later_same.astype(jnp.int32), axis=1) == _I[3])
+    p = d + eps
+    pw = jnp.maximum(jnp.exp(alpha * jnp.log(p)), _TINY)
+    new = jnp.where(retier > 0.5, jnp.where(d >= tau_h, _I[0], jnp.where(d >= tau_l, _I[1], _I[2])), cur)
+    plgpu.store(prio_ref.at[idx], p, mask=writes)
+    for t in range(_NT):
+        plgpu.store(pa_ref.at[t * slots + idx], jnp.where(new == _I[t], pw, 0.0), mask=writes)
+    wi = writes.astype(jnp.int32)
+    for t in range(_NT):
+        tc_ref[t] = (
+            tc_ref[t]
+            + jnp.sum(jnp.where(new == _I[t], wi, _I[3]))
+            - jnp.sum(jnp.where(cur == _I[t], wi, _I[3]))
+        )
+    mp_ref[0] = jnp.maximum(mp_ref[0], jnp.max(jnp.where(writes, p, 0.0)))
+    if not interpret:  # (the interpreter runs the lanes in lockstep)
+        plgpu.debug_barrier()  # every lane's writes land before the block sums are recomputed from the leaves
+    block = idx // bs
+    for tiers in (cur, new):
+        row = tiers * nb + block
+        acc = pa_ref[row * bs]
+        for i in range(1, bs):
+            acc = acc + pa_ref[row * bs + i]
+        plgpu.store(bm_ref.at[row], acc, mask=writes)
+
+
+def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td, indices, td, tiers, params_vec,
+                interpret=False):  # fmt: skip
+    """The six updated state arrays, written in place (aliased); see replay._update_kernel."""
+    _, nb, bs = pa.shape
+    state = (priority.reshape(-1), pa.reshape(-1), block_mass.reshape(-1), tier_count,
+             max_priority.reshape(1), tier_mean_td)  # fmt: skip
+    out = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state)
+    extra = {} if interpret else {"compiler_params": plgpu.CompilerParams(num_warps=2, num_stages=1)}
+    call = pl.pallas_call(
+        functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret), out_shape=out, interpret=interpret,
+        input_output_aliases={i: i for i in range(6)}, name="sspdqn_replay_update", **extra,
+    )  # fmt: skip
+    prio, pa_o, bm, tc, mp, mt = call(*state, indices, td, tiers, params_vec)
+    return (prio.reshape(priority.shape), pa_o.reshape(pa.shape), bm.reshape(block_mass.shape), tc,
+            mp.reshape(()), mt)  # fmt: skip
