@@ -111,6 +111,7 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--ratio-agents", type=int, default=20, help="agents for the SS-PER vs uniform-DQN ratio")
     p.add_argument("--race", action="store_true", help="also time SS-PER with replay_impl=stratified_race")
+    p.add_argument("--xla", action="store_true", help="also time SS-PER with replay_impl=stratified_xla")
     p.add_argument("--table3", action="store_true", help="also time Table 3's grid end to end")
     p.add_argument("--table3-episodes", type=int, default=1000)
     p.add_argument("--out", default="benchmarks/out")
@@ -141,6 +142,11 @@ def main(argv=None):
             env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), "stratified_race"
         )
         ratio.update(ss_per_race_us=sr["us_per_step"], race_ratio=sr["us_per_step"] / dq["us_per_step"])
+    if args.xla:  # the same SS-PER step by the XLA path instead of the backend's compiled replay kernels
+        sx, _, _ = time_chunks(
+            env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), "stratified_xla"
+        )
+        ratio.update(ss_per_xla_us=sx["us_per_step"], xla_ratio=sx["us_per_step"] / dq["us_per_step"])
     print(json.dumps(ratio), flush=True)
     obs0, _ = env.reset(jax.random.key(0), params_for("shaped"))
     params0 = jax.tree.map(lambda x: x[0], state.params)
@@ -172,6 +178,14 @@ def main(argv=None):
                 "",
             ]
             if args.race
+            else []
+        ),
+        *(
+            [
+                f"... by the XLA path (stratified_xla, no compiled replay kernels): {ratio['ss_per_xla_us']:.0f} us = **{ratio['xla_ratio']:.2f}x**",
+                "",
+            ]
+            if args.xla
             else []
         ),
         f"Decision latency (jitted greedy action, batch 1, dispatch included): **{latency:.3f} ms**",

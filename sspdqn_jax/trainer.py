@@ -54,7 +54,9 @@ class TrainConfig:
     refresh_bank: bool = True
     """Regenerate the env's map bank (if it has one) at the start of every chunk."""
     replay_impl: str = "stratified"
-    """"stratified" (replay.py: every variant, tree descent over exact block sums), "stratified_race"
+    """"stratified" (replay.py: every variant, tree descent over exact block sums, by the backend's compiled
+    kernels where they apply: C on CPU, Pallas on GPU; docs/replay.md), "stratified_xla" (the same, always
+    by the XLA path: the reference the kernels are tested against), "stratified_race"
     (replay.py, the same law drawn by an exponential race over the whole buffer with no block index: fewer,
     wider kernels, for accelerators at small capacity) or "uniform" (replay_uniform.py: a plain uniform
     buffer, the baseline for measuring what stratification and prioritization cost; only the dqn preset is
@@ -85,7 +87,7 @@ class TrainConfig:
             raise ValueError(f"replay_impl={self.replay_impl!r} must be one of {REPLAY_IMPLS}")
 
 
-REPLAY_IMPLS = ("stratified", "stratified_race", "uniform")
+REPLAY_IMPLS = ("stratified", "stratified_xla", "stratified_race", "uniform")
 
 
 def _check_int(name: str, v: Any, lo: int, lo_name: str | None = None) -> None:
@@ -245,10 +247,13 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
     )
     has_bank = hasattr(env, "refresh_bank")
     rb = replay_uniform if config.replay_impl == "uniform" else replay
-    init_buffer, sample_batch = rb.init, rb.sample
+    init_buffer, sample_batch, update_buffer = rb.init, rb.sample, rb.update_priorities
     if config.replay_impl == "stratified_race":  # same buffer API; no block index, batches by the race
         init_buffer = functools.partial(replay.init, index="none")
         sample_batch = functools.partial(replay.sample, search_method="race")
+    if config.replay_impl == "stratified_xla":  # same law and numbers up to rounding, without custom calls
+        sample_batch = functools.partial(replay.sample, impl="xla")
+        update_buffer = functools.partial(replay.update_priorities, impl="xla")
     env_reset = jax.vmap(env.reset, in_axes=(0, None))
     env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     q_apply = network.apply
@@ -308,7 +313,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         (loss, (td, q)), grads = grad_fn(s.params, s.target_params, smp.transitions, smp.weights, hp)
         updates, opt_state = optimizer.update(grads, s.opt_state, s.params)
         params = optax.apply_updates(s.params, updates)
-        buffer = rb.update_priorities(s.buffer, smp.indices, td, rp, tiers=smp.tiers)
+        buffer = update_buffer(s.buffer, smp.indices, td, rp, tiers=smp.tiers)
         finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(q))
         ok = can_learn & finite
         n_updates = s.n_updates + ok.astype(jnp.int32)
