@@ -170,3 +170,62 @@ def test_without_kernels_auto_falls_back_to_xla(env, tmp_path):
         jax.random.key(0), st, 8, rp, "compare_all", "xla"
     )
     assert int(first.split()[1]) == int(want.indices.sum())
+
+
+# ---------------------------------------------------------------- the Pallas (GPU) kernels, on this CPU
+
+pallas_draw = jax.jit(
+    functools.partial(replay._draw_kernel, backend="cuda", interpret=True), static_argnames="batch_size"
+)
+xla_draw = jax.jit(
+    functools.partial(replay._draw_tree, search_method="compare_all"), static_argnames="batch_size"
+)
+
+
+@pytest.mark.parametrize("name", ["dqn", "per", "ss_per"])
+def test_pallas_kernel_draws_what_xla_draws_in_interpret_mode(name):
+    rp = replay.PRESETS[name]
+    state = random_state(rp, 1000, seed=7, fill=600)
+    for i in range(3):
+        a = xla_draw(jax.random.key(i), state, rp, batch_size=64)
+        b = pallas_draw(jax.random.key(i), state, rp, batch_size=64)
+        np.testing.assert_array_equal(a[2], b[2])
+        eq = np.asarray(a[0]) == np.asarray(b[0])
+        assert eq.mean() >= 0.98, eq.mean()
+        np.testing.assert_allclose(np.asarray(a[1])[eq], np.asarray(b[1])[eq], rtol=1e-5)
+
+
+def test_pallas_kernel_update_equals_xla_in_interpret_mode():
+    rp = replay.PRESETS["ss_per"]
+    state = random_state(rp, 1000, seed=8, fill=800)
+    idx = xla_draw(jax.random.key(1), state, rp, batch_size=64)[0]
+    idx = idx.at[5].set(idx[9]).at[40].set(999)  # a duplicate and an unwritten slot
+    td = jax.random.normal(jax.random.key(2), (64,)) * 2.0
+    tiers = jnp.full((64,), -1, jnp.int32)
+    a = jax.jit(replay._update_xla)(state, idx, td, tiers, rp)
+    b = jax.jit(functools.partial(replay._update_kernel, backend="cuda", interpret=True))(
+        state, idx, td, tiers, rp
+    )
+    for field in ("priority", "tier_count", "max_priority", "tier_mean_td"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+    np.testing.assert_allclose(a.pa, b.pa, rtol=1e-6)  # exp(alpha log p) against XLA's pow
+    np.testing.assert_allclose(a.block_mass, b.block_mass, rtol=2e-6)
+
+
+def test_pallas_kernels_lower_to_triton_for_cuda():
+    # Lowering for a GPU needs no GPU: this runs Pallas' Triton lowering (its shape and type rules) here,
+    # alone and under vmap (a grid axis), so the GPU path cannot break unnoticed on a CPU-only CI.
+    from jax import export
+
+    rp = replay.PRESETS["ss_per"]
+    state = replay.init(EXAMPLE, 10_000)
+
+    def step(key, st):
+        ix, w, t = replay._draw_kernel(key, st, rp, 64, backend="cuda")
+        return replay._update_kernel(st, ix, w, t, rp, backend="cuda").block_mass
+
+    checks = [export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")]
+    for fn, args in [(step, (jax.random.key(0), state)),
+                     (jax.vmap(step), (jax.random.split(jax.random.key(0), 3), jax.tree.map(lambda x: jnp.stack([x] * 3), state)))]:  # fmt: skip
+        text = export.export(jax.jit(fn), platforms=["cuda"], disabled_checks=checks)(*args).mlir_module()
+        assert text.count("xla.gpu.triton") == 2  # one sample kernel, one update kernel
