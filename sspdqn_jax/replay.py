@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from sspdqn_jax import replay_gpu, replay_kernel
+from sspdqn_jax import replay_gpu, replay_kernel, threefry
 from sspdqn_jax.replay_params import (
     IS_MODES,
     NUM_TIERS,
@@ -195,24 +195,6 @@ def _row_sums(x: jax.Array) -> jax.Array:
     return jnp.dot(x, jnp.ones((x.shape[-1],), x.dtype), precision=jax.lax.Precision.HIGHEST)
 
 
-def _rotl(x: jax.Array, r: int) -> jax.Array:
-    return (x << jnp.uint32(r)) | (x >> jnp.uint32(32 - r))
-
-
-def _threefry2x32(k1, k2, x1, x2):
-    """Threefry-2x32 with 20 rounds (Salmon et al. 2011), unrolled: the hash behind jax's default key."""
-    rotations = ((13, 15, 26, 6), (17, 29, 16, 24))
-    ks = (k1, k2, k1 ^ k2 ^ jnp.uint32(0x1BD11BDA))
-    x1, x2 = x1 + ks[0], x2 + ks[1]
-    for i in range(5):
-        for r in rotations[i % 2]:
-            x1 = x1 + x2
-            x2 = _rotl(x2, r) ^ x1
-        x1 = x1 + ks[(i + 1) % 3]
-        x2 = x2 + ks[(i + 2) % 3] + jnp.uint32(i + 1)
-    return x1, x2
-
-
 def _uniform_cpu(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     """`jax.random.uniform(key, shape)` for a threefry key, bit for bit, in a few fused kernels.
 
@@ -224,10 +206,9 @@ def _uniform_cpu(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     data = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
     n = math.prod(shape)
     counter = jnp.arange(n, dtype=jnp.uint32)  # jax's partitionable counters: (hi, lo) = (0, i)
-    b1, b2 = _threefry2x32(data[0], data[1], jnp.zeros((n,), jnp.uint32), counter)
+    b1, b2 = threefry.threefry2x32(data[0], data[1], jnp.zeros((n,), jnp.uint32), counter)
     bits = jnp.zeros((n,), jnp.uint32).at[counter].set(b1 ^ b2, unique_indices=True).reshape(shape)
-    one = jax.lax.bitcast_convert_type((bits >> jnp.uint32(9)) | jnp.uint32(0x3F800000), jnp.float32)
-    return one - jnp.float32(1.0)
+    return threefry.bits_to_uniform(bits)
 
 
 def _plain_threefry(key: jax.Array, n: int) -> bool:

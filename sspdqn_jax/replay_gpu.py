@@ -21,6 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental import pallas as pl
 
+from sspdqn_jax import threefry
+
 try:  # Triton-specific loads/stores with masks; absent on some jaxlib builds
     from jax.experimental.pallas import triton as plgpu
 except ImportError:  # pragma: no cover
@@ -41,22 +43,8 @@ def fits(k: int, batch: int) -> bool:
     return plgpu is not None and k <= MAX_FANOUT and batch <= MAX_BATCH and batch & (batch - 1) == 0
 
 
-def _rotl(x, r: int):
-    return (x << jnp.uint32(r)) | (x >> jnp.uint32(32 - r))
-
-
-def _uniforms(k1, k2, counter):
-    """jax.random.uniform(key, shape).ravel()[counter] for a threefry key (partitionable counters)."""
-    ks = (k1, k2, k1 ^ k2 ^ jnp.uint32(0x1BD11BDA))
-    x1, x2 = jnp.zeros_like(counter) + ks[0], counter + ks[1]
-    for i in range(5):
-        for r in ((13, 15, 26, 6), (17, 29, 16, 24))[i % 2]:
-            x1 = x1 + x2
-            x2 = _rotl(x2, r) ^ x1
-        x1 = x1 + ks[(i + 1) % 3]
-        x2 = x2 + ks[(i + 2) % 3] + jnp.uint32(i + 1)
-    bits = ((x1 ^ x2) >> jnp.uint32(9)) | jnp.uint32(0x3F800000)
-    return jax.lax.bitcast_convert_type(bits, jnp.float32) - jnp.float32(1.0)
+# _choose and _ratios_quotas restate replay._choose / tier_ratios / tier_quotas for Triton, which has no
+# vectors of length 3 (sizes must be powers of two): per-tier values are scalars here, children lists.
 
 
 def _choose(xs, u):
@@ -143,7 +131,7 @@ def _sample_kernel(
 
     ctr = lanes.astype(jnp.uint32)
     k1, k2 = key_ref[0], key_ref[1]
-    u = [_uniforms(k1, k2, ctr + jnp.uint32(r * batch)) for r in range(5)]
+    u = [threefry.uniform(k1, k2, ctr + jnp.uint32(r * batch)) for r in range(5)]
     flat = mode == _FLAT
     flat_tier = _choose([jnp.zeros((batch,), jnp.float32) + m for m in mass], u[0])
     strat_tier = (lanes >= q[0]).astype(jnp.int32) + (lanes >= q[0] + q[1]).astype(jnp.int32)
