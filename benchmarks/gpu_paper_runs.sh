@@ -92,7 +92,7 @@ case $STAGE in
     rm -rf $Q/profile/trace_*
     replay_times 240 ${CAPS:-10000,1000000} ,compare_all@xla
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
-      --race --xla --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
+      --xla --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 30 $Q/*.log ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
