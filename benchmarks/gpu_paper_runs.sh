@@ -90,7 +90,7 @@ case $STAGE in
     timeout 100 python benchmarks/gpu/check_kernels.py > $Q/check.log 2>&1; echo "check rc=$?"
     timeout 150 python benchmarks/gpu/profile_replay.py --out $Q/profile > $Q/profile.log 2>&1; echo "profile rc=$?"
     rm -rf $Q/profile/trace_*
-    replay_times 240 ${CAPS:-10000,1000000} ,compare_all@xla
+    replay_times 240 ${CAPS:-10000,1000000} ,compare_all@kernel
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
       --xla --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 30 $Q/*.log ;;

@@ -563,7 +563,9 @@ def _kernel_branches(impl: str, state: ReplayState, cpu_fits: bool, gpu_fits: bo
     """Static choice of compiled kernels: the platforms ("cpu": C via XLA FFI, "cuda": Pallas/Triton) whose
     kernel runs this call; the others (and every platform when empty) take the XLA path. `*_fits`: the
     call's shapes and options are ones that kernel handles. "auto" uses the default backend's kernel only,
-    so a program never carries a custom call for another platform; "kernel" demands it."""
+    so a program never carries a custom call for another platform; "kernel" demands it. The Pallas kernels
+    are opt-in ("kernel" only) until they have run on a GPU: checked in interpret mode and by lowering to
+    Triton here, but no device time was left to run them (docs/replay.md)."""
     if impl not in _IMPLS:
         raise ValueError(f"impl must be one of {_IMPLS}, got {impl!r}")
     if impl == "xla" or state.index != "tree":
@@ -572,7 +574,7 @@ def _kernel_branches(impl: str, state: ReplayState, cpu_fits: bool, gpu_fits: bo
         return ()
     backend = jax.default_backend()
     cpu = cpu_fits and backend == "cpu" and replay_kernel.available()
-    gpu = gpu_fits and backend == "gpu"
+    gpu = gpu_fits and backend == "gpu" and impl == "kernel"
     if impl == "kernel" and not (cpu or gpu):
         if backend == "cpu" and cpu_fits:
             raise RuntimeError(f'impl="kernel": CPU kernels {replay_kernel.status()}')

@@ -12,6 +12,10 @@ Static limits (larger shapes take the XLA path): fan-out k <= MAX_FANOUT (capaci
 the default fan-out), batch a power of two <= MAX_BATCH (Triton vectors), update mini-batches of at most
 MAX_UPDATE draws (the duplicate check is a [n, n] tile). `interpret=True` runs the kernels on any backend
 (slowly), which is how the tests check them on a CPU.
+
+Status: opt-in (`impl="kernel"`). Checked against the XLA path in interpret mode and lowered to Triton IR
+for cuda in the tests, but not yet run on a GPU (no device time was left in session 6);
+benchmarks/gpu/lean.sh checks and times them there.
 """
 
 import functools

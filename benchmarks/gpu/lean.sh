@@ -8,7 +8,7 @@ mkdir -p $OUT/b
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/b/gpu.txt 2>&1
 timeout 60 python benchmarks/gpu/check_kernels.py > $OUT/b/check.log 2>&1; echo "check rc=$?"
 timeout 100 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 --repeats 3 \
-  --methods compare_all,compare_all@xla,race:none --vmap-max-capacity 0 --out $OUT/b/replay > $OUT/b/replay.log 2>&1
+  --methods compare_all,compare_all@kernel,race:none --vmap-max-capacity 0 --out $OUT/b/replay > $OUT/b/replay.log 2>&1
 echo "replay rc=$?"
 timeout 120 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
   --xla --out $OUT/b/train > $OUT/b/train.log 2>&1; echo "train rc=$?"
