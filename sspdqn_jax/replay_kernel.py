@@ -18,6 +18,7 @@ import hashlib
 import os
 import pathlib
 import subprocess
+import tempfile
 import threading
 
 import jax
@@ -53,7 +54,10 @@ def _build() -> pathlib.Path:
     out = _cache_dir() / f"replay_cpu-{tag}.so"
     if out.exists():
         return out
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError:  # read-only home: build into a private temporary folder instead
+        out = pathlib.Path(tempfile.mkdtemp(prefix="sspdqn_jax-")) / out.name
     tmp = out.with_name(f"{out.name}.{os.getpid()}.tmp")
     cmd = [cc, *_FLAGS, "-I", include, "-o", str(tmp), str(_SRC), "-lm"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -77,8 +81,8 @@ def available() -> bool:
                             name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu"
                         )
                     _status.update(ok=True, detail=f"compiled kernels {lib._name}")
-                except (OSError, RuntimeError, subprocess.SubprocessError, AttributeError) as e:
-                    _status.update(ok=False, detail=f"not available: {e}")
+                except Exception as e:  # any failure to build or register: the XLA path serves instead
+                    _status.update(ok=False, detail=f"not available: {type(e).__name__}: {e}")
         return _status["ok"]
 
 

@@ -229,3 +229,11 @@ def test_pallas_kernels_lower_to_triton_for_cuda():
                      (jax.vmap(step), (jax.random.split(jax.random.key(0), 3), jax.tree.map(lambda x: jnp.stack([x] * 3), state)))]:  # fmt: skip
         text = export.export(jax.jit(fn), platforms=["cuda"], disabled_checks=checks)(*args).mlir_module()
         assert text.count("xla.gpu.triton") == 2  # one sample kernel, one update kernel
+
+
+def test_unwritable_cache_builds_in_a_temporary_folder(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("")  # a file where the cache folder should be: mkdir fails
+    monkeypatch.setenv("SSPDQN_KERNEL_CACHE", str(blocker / "cache"))
+    lib = replay_kernel._build()
+    assert lib.exists() and not str(lib).startswith(str(blocker))
