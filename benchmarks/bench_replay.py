@@ -221,8 +221,8 @@ def main() -> None:
     ap.add_argument(
         "--methods",
         default="compare_all,scan",
-        help="search methods of replay.sample, ':none' for a buffer without block index, '@xla' for the XLA "
-        "path instead of the backend's compiled kernel (e.g. compare_all,compare_all@xla,race,race:none); "
+        help="search methods of replay.sample, ':none' for a buffer without block index, '@xla' / '@kernel' for the XLA "
+        "path / the backend's compiled kernel (GPU: opt-in) instead of impl='auto' (e.g. compare_all,compare_all@xla); "
         "the first runs for every preset, the others for ss_per",
     )
     ap.add_argument("--race-max-capacity", type=int, default=100_000, help="race rows up to this capacity")

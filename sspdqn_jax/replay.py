@@ -203,12 +203,17 @@ def _uniform_cpu(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     materialise the words once: XLA:CPU drops optimisation barriers and would otherwise fuse the whole hash
     into every consumer, even into every element of a gather (5x slower, measured).
     """
-    data = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
+    data = _key_words(key)
     n = math.prod(shape)
     counter = jnp.arange(n, dtype=jnp.uint32)  # jax's partitionable counters: (hi, lo) = (0, i)
     b1, b2 = threefry.threefry2x32(data[0], data[1], jnp.zeros((n,), jnp.uint32), counter)
     bits = jnp.zeros((n,), jnp.uint32).at[counter].set(b1 ^ b2, unique_indices=True).reshape(shape)
     return threefry.bits_to_uniform(bits)
+
+
+def _key_words(key: jax.Array) -> jax.Array:
+    """u32[2] words of a threefry key, typed (jax.random.key) or raw (jax.random.PRNGKey)."""
+    return jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
 
 
 def _plain_threefry(key: jax.Array, n: int) -> bool:
@@ -362,8 +367,8 @@ def _update_kernel(state, indices, td, tiers, params, backend, interpret=False) 
     return state.replace(priority=prio, pa=pa, block_mass=bm, tier_count=tc, max_priority=mp, tier_mean_td=mt)
 
 
-def _update_xla(state, indices, d, tiers, params) -> ReplayState:
-    d = jnp.abs(d)
+def _update_xla(state, indices, td, tiers, params) -> ReplayState:
+    d = jnp.abs(td)
     n_blocks, bs = state.priority.shape
     b, s = indices // bs, indices % bs
     column = state.pa[:, b, s] > 0  # [3, n]
@@ -534,8 +539,6 @@ def sample(
         raise ValueError(f"batch_size must be an int in [1, capacity={cap}], got {batch_size!r}")
     if search_method not in _SEARCH_METHODS:
         raise ValueError(f"search_method must be one of {_SEARCH_METHODS}, got {search_method!r}")
-    if impl not in _IMPLS:
-        raise ValueError(f"impl must be one of {_IMPLS}, got {impl!r}")
     if search_method == "race":
         _kernel_branches(impl, state, False, False, "sample with search_method='race'")
         return _sample_race(key, state, batch_size, params)
@@ -584,7 +587,6 @@ def _kernel_branches(impl: str, state: ReplayState, cpu_fits: bool, gpu_fits: bo
 
 def _draw_kernel(key, state, params, batch_size, backend, interpret=False):
     """(indices, weights, tiers) by the compiled kernel of `backend` ("cpu": C, "cuda": Pallas)."""
-    data = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
     vec = jnp.concatenate(
         [jnp.stack([params.ratio_mode.astype(jnp.float32)]), params.fixed_ratios,
          jnp.stack([params.rho_min, params.is_mode.astype(jnp.float32), params.beta])]
@@ -595,7 +597,7 @@ def _draw_kernel(key, state, params, batch_size, backend, interpret=False):
         else functools.partial(replay_gpu.sample_call, interpret=interpret)
     )
     return call(
-        data.astype(jnp.uint32), state.pa, state.block_mass, state.tier_count, state.count,
+        _key_words(key).astype(jnp.uint32), state.pa, state.block_mass, state.tier_count, state.count,
         state.tier_mean_td, vec.astype(jnp.float32), batch_size,
     )  # fmt: skip
 

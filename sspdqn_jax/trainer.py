@@ -54,8 +54,8 @@ class TrainConfig:
     refresh_bank: bool = True
     """Regenerate the env's map bank (if it has one) at the start of every chunk."""
     replay_impl: str = "stratified"
-    """"stratified" (replay.py: every variant, tree descent over exact block sums, by the backend's compiled
-    kernels where they apply: C on CPU, Pallas on GPU; docs/replay.md), "stratified_xla" (the same, always
+    """"stratified" (replay.py: every variant, tree descent over exact block sums, by the compiled C kernels
+    on CPU where they apply, else the XLA path; docs/replay.md), "stratified_xla" (the same, always
     by the XLA path: the reference the kernels are tested against), "stratified_race"
     (replay.py, the same law drawn by an exponential race over the whole buffer with no block index: fewer,
     wider kernels, for accelerators at small capacity) or "uniform" (replay_uniform.py: a plain uniform
