@@ -112,6 +112,11 @@ def main(argv=None):
     p.add_argument("--ratio-agents", type=int, default=20, help="agents for the SS-PER vs uniform-DQN ratio")
     p.add_argument("--race", action="store_true", help="also time SS-PER with replay_impl=stratified_race")
     p.add_argument("--xla", action="store_true", help="also time SS-PER with replay_impl=stratified_xla")
+    p.add_argument(
+        "--kernel",
+        action="store_true",
+        help="also time SS-PER with replay_impl=stratified_kernel (C / Pallas)",
+    )
     p.add_argument("--table3", action="store_true", help="also time Table 3's grid end to end")
     p.add_argument("--table3-episodes", type=int, default=1000)
     p.add_argument("--out", default="benchmarks/out")
@@ -147,6 +152,11 @@ def main(argv=None):
             env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), "stratified_xla"
         )
         ratio.update(ss_per_xla_us=sx["us_per_step"], xla_ratio=sx["us_per_step"] / dq["us_per_step"])
+    if args.kernel:  # always by the backend's compiled kernels (the Pallas ones are opt-in on a GPU)
+        sk, _, _ = time_chunks(
+            env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), "stratified_kernel"
+        )
+        ratio.update(ss_per_kernel_us=sk["us_per_step"], kernel_ratio=sk["us_per_step"] / dq["us_per_step"])
     print(json.dumps(ratio), flush=True)
     obs0, _ = env.reset(jax.random.key(0), params_for("shaped"))
     params0 = jax.tree.map(lambda x: x[0], state.params)
@@ -186,6 +196,14 @@ def main(argv=None):
                 "",
             ]
             if args.xla
+            else []
+        ),
+        *(
+            [
+                f"... by the compiled replay kernels (stratified_kernel): {ratio['ss_per_kernel_us']:.0f} us = **{ratio['kernel_ratio']:.2f}x**",
+                "",
+            ]
+            if args.kernel
             else []
         ),
         f"Decision latency (jitted greedy action, batch 1, dispatch included): **{latency:.3f} ms**",

@@ -56,7 +56,8 @@ class TrainConfig:
     replay_impl: str = "stratified"
     """"stratified" (replay.py: every variant, tree descent over exact block sums, by the compiled C kernels
     on CPU where they apply, else the XLA path; docs/replay.md), "stratified_xla" (the same, always
-    by the XLA path: the reference the kernels are tested against), "stratified_race"
+    by the XLA path: the reference the kernels are tested against), "stratified_kernel" (the same, always by
+    the backend's compiled kernels, C on CPU or Pallas on GPU; an error where none applies), "stratified_race"
     (replay.py, the same law drawn by an exponential race over the whole buffer with no block index: fewer,
     wider kernels, for accelerators at small capacity) or "uniform" (replay_uniform.py: a plain uniform
     buffer, the baseline for measuring what stratification and prioritization cost; only the dqn preset is
@@ -87,7 +88,7 @@ class TrainConfig:
             raise ValueError(f"replay_impl={self.replay_impl!r} must be one of {REPLAY_IMPLS}")
 
 
-REPLAY_IMPLS = ("stratified", "stratified_xla", "stratified_race", "uniform")
+REPLAY_IMPLS = ("stratified", "stratified_xla", "stratified_kernel", "stratified_race", "uniform")
 
 
 def _check_int(name: str, v: Any, lo: int, lo_name: str | None = None) -> None:
@@ -251,9 +252,10 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
     if config.replay_impl == "stratified_race":  # same buffer API; no block index, batches by the race
         init_buffer = functools.partial(replay.init, index="none")
         sample_batch = functools.partial(replay.sample, search_method="race")
-    if config.replay_impl == "stratified_xla":  # same law and numbers up to rounding, without custom calls
-        sample_batch = functools.partial(replay.sample, impl="xla")
-        update_buffer = functools.partial(replay.update_priorities, impl="xla")
+    if config.replay_impl in ("stratified_xla", "stratified_kernel"):  # force one path: the same law
+        impl = config.replay_impl.removeprefix("stratified_")
+        sample_batch = functools.partial(replay.sample, impl=impl)
+        update_buffer = functools.partial(replay.update_priorities, impl=impl)
     env_reset = jax.vmap(env.reset, in_axes=(0, None))
     env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     q_apply = network.apply

@@ -226,3 +226,13 @@ def test_replay_impls_same_buffer_before_learning_then_learn():
     np.testing.assert_allclose(
         np.asarray(a.metrics.mean_loss)[written], np.asarray(x.metrics.mean_loss)[written], rtol=1e-3
     )
+    # stratified_kernel demands the kernels: on a CPU with a compiler it is the default path exactly.
+    from sspdqn_jax import replay_kernel
+
+    if replay_kernel.available():
+        t = trainer.make_train(
+            ENV, dataclasses.replace(CFG, chunk_steps=30, replay_impl="stratified_kernel"), hp.env
+        )
+        run = jax.jit(t.run_chunk)
+        k = run(run(jax.jit(t.init)(hp, jax.random.key(3)), hp), hp)
+        np.testing.assert_array_equal(np.asarray(k.metrics.mean_loss), np.asarray(a.metrics.mean_loss))

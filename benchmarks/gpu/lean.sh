@@ -11,5 +11,5 @@ timeout 100 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --it
   --methods compare_all,compare_all@kernel,race:none --vmap-max-capacity 0 --out $OUT/b/replay > $OUT/b/replay.log 2>&1
 echo "replay rc=$?"
 timeout 120 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
-  --xla --out $OUT/b/train > $OUT/b/train.log 2>&1; echo "train rc=$?"
+  --xla --kernel --out $OUT/b/train > $OUT/b/train.log 2>&1; echo "train rc=$?"
 tail -n 12 $OUT/b/check.log; grep "C=" $OUT/b/replay.log; tail -n 6 $OUT/b/train/bench_train.md
