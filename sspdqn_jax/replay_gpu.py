@@ -200,34 +200,44 @@ def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, 
     idx = idx_ref[...]
     d = jnp.abs(td_ref[...])
     given = tiers_ref[...]
-    # Reads before any write (the XLA path gathers, then scatters).
+    # Reads before any write (the XLA path gathers, then scatters). The scalars too: every lane loads them
+    # and one lane stores them, and the warps are not in step, so a store before the barrier below could be
+    # read back by a later warp (a count updated twice).
+    tc0 = [tc_ref[t] for t in range(_NT)]
+    mt0 = [mt_ref[t] for t in range(_NT)]
+    mp0 = mp_ref[0]
     member = [pa_ref[t * slots + idx] > 0 for t in range(_NT)]
     valid = member[0] | member[1] | member[2]
     cur = jnp.where(member[0], _I[0], jnp.where(member[1], _I[1], jnp.where(member[2], _I[2], _I[0])))
     old = jnp.where(given < 0, cur, given)
+    mt = []
     for t in range(_NT):  # eq. (2) input
         hit = valid & (old == _I[t])
         n_t = jnp.sum(hit.astype(jnp.int32))
         s_t = jnp.sum(jnp.where(hit, d, 0.0))
-        mt_ref[t] = jnp.where(n_t > 0, s_t / jnp.maximum(n_t, 1).astype(jnp.float32), mt_ref[t])
+        mt.append(jnp.where(n_t > 0, s_t / jnp.maximum(n_t, 1).astype(jnp.float32), mt0[t]))
     later_same = (idx[None, :] == idx[:, None]) & (jnp.arange(n)[None, :] > jnp.arange(n)[:, None])
     writes = valid & (jnp.sum(later_same.astype(jnp.int32), axis=1) == _I[3])
     p = d + eps
     pw = jnp.maximum(jnp.exp(alpha * jnp.log(p)), _TINY)
     new = jnp.where(retier > 0.5, jnp.where(d >= tau_h, _I[0], jnp.where(d >= tau_l, _I[1], _I[2])), cur)
+    if not interpret:
+        plgpu.debug_barrier()  # every lane has read the slots before any lane writes one (duplicates)
     plgpu.store(prio_ref.at[idx], p, mask=writes)
     for t in range(_NT):
         plgpu.store(pa_ref.at[t * slots + idx], jnp.where(new == _I[t], pw, 0.0), mask=writes)
     wi = writes.astype(jnp.int32)
-    for t in range(_NT):
-        tc_ref[t] = (
-            tc_ref[t]
-            + jnp.sum(jnp.where(new == _I[t], wi, _I[3]))
-            - jnp.sum(jnp.where(cur == _I[t], wi, _I[3]))
-        )
-    mp_ref[0] = jnp.maximum(mp_ref[0], jnp.max(jnp.where(writes, p, 0.0)))
+    tc = [
+        tc0[t] + jnp.sum(jnp.where(new == _I[t], wi, _I[3])) - jnp.sum(jnp.where(cur == _I[t], wi, _I[3]))
+        for t in range(_NT)
+    ]
+    mp = jnp.maximum(mp0, jnp.max(jnp.where(writes, p, 0.0)))
     if not interpret:  # (the interpreter runs the lanes in lockstep)
         plgpu.debug_barrier()  # every lane's writes land before the block sums are recomputed from the leaves
+    for t in range(_NT):
+        tc_ref[t] = tc[t]
+        mt_ref[t] = mt[t]
+    mp_ref[0] = mp
     block = idx // bs
     for tiers in (cur, new):
         row = tiers * nb + block
