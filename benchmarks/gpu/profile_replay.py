@@ -3,7 +3,8 @@
     python benchmarks/gpu/profile_replay.py --out DIR [--capacity 10000] [--iters 50]
 
 For the uniform ring buffer and the ss_per rows of bench_replay.py (tree descent by the backend's compiled
-kernel and by the XLA path; exponential race without block index), runs one jitted lax.scan of `--iters` steps under the profiler, then sums the device events
+kernel with impl='kernel', and by the XLA path; exponential race without block index), runs one jitted
+lax.scan of `--iters` steps under the profiler, then sums the device events
 of the trace by kernel name. Writes DIR/profile_replay.md (tables: kernel, launches per step, us per step)
 and the compiled HLO of each scan body (DIR/hlo_*.txt) so the kernels can be traced back to ops.
 """
@@ -51,6 +52,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--iters", type=int, default=50)
     ap.add_argument("--out", default="profile_out")
+    ap.add_argument("--cases", default="", help="comma list of the cases to run (default: all)")
     args = ap.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -61,7 +63,7 @@ def main() -> None:
     cases = {
         "uniform": (br.uniform_runner(B, T), (br.random_batch(key, ex, cap), jnp.int32(cap), jnp.float32(0))),
         "ss_per_tree_kernel": (
-            br.ours_runner(B, T, "compare_all"),
+            br.ours_runner(B, T, "compare_all@kernel"),  # C on a CPU, Pallas on a GPU
             (br.ours_filled(key, ex, cap, rp), rp, 0.0),
         ),
         "ss_per_tree_xla": (
@@ -73,6 +75,11 @@ def main() -> None:
             (br.ours_filled(key, ex, cap, rp, "none"), rp, 0.0),
         ),
     }
+    if args.cases:
+        unknown = set(args.cases.split(",")) - set(cases)
+        if unknown:
+            ap.error(f"--cases: unknown {sorted(unknown)}; choose from {sorted(cases)}")
+        cases = {n: c for n, c in cases.items() if n in args.cases.split(",")}
     lines = [
         f"- device: {jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}",
         f"- date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; capacity {cap}, batch {B}, "
