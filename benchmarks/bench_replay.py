@@ -227,6 +227,7 @@ def main() -> None:
     )
     ap.add_argument("--race-max-capacity", type=int, default=100_000, help="race rows up to this capacity")
     ap.add_argument("--vmap-max-capacity", type=int, default=100_000, help="vmapped-presets row up to this")
+    ap.add_argument("--presets", default=",".join(replay.PRESETS), help="comma list of presets to time")
     ap.add_argument("--no-flashbax", action="store_true", help="skip the flashbax rows")
     ap.add_argument("--out", default="bench_out", help="output directory")
     args = ap.parse_args()
@@ -234,6 +235,11 @@ def main() -> None:
 
     example = transition_example(tuple(int(s) for s in args.image.split(",")), args.vector)
     methods = args.methods.split(",")
+    presets = args.presets.split(",")
+    if set(presets) - set(replay.PRESETS):
+        ap.error(
+            f"--presets: unknown {sorted(set(presets) - set(replay.PRESETS))}; choose from {list(replay.PRESETS)}"
+        )
     out_dir = pathlib.Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     key = jax.random.key(0)
@@ -268,6 +274,8 @@ def main() -> None:
         cases.append(Case("uniform ring buffer", "randint + gather", run, *slot("uniform")))
 
         for name, rp in replay.PRESETS.items():
+            if name not in presets:
+                continue
             for m_i, spec in enumerate(methods):
                 if m_i > 0 and name != "ss_per":
                     continue

@@ -19,6 +19,7 @@ benchmarks/gpu/lean.sh checks and times them there.
 """
 
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -41,6 +42,11 @@ _IS_OFF, _IS_GLOBAL = 0, 2
 _TINY = float(jnp.finfo(jnp.float32).tiny)
 # Strongly typed int32 constants 0, 1, 2 (tier labels) and 0: the Triton lowering wants matching types.
 _I = tuple(np.int32(v) for v in (0, 1, 2, 0))
+
+
+def _compiler_params():
+    # Warps per program: 2 by default (64 draws = 64 lanes); SSPDQN_PALLAS_WARPS overrides it, for benchmarks.
+    return plgpu.CompilerParams(num_warps=int(os.environ.get("SSPDQN_PALLAS_WARPS", "2")), num_stages=1)
 
 
 def fits(k: int, batch: int) -> bool:
@@ -147,8 +153,9 @@ def _sample_kernel(
     block = group * k + _choose([bm_ref[row0 + group * k + j] for j in range(k)], u[2])
     leaf0 = (row0 + block) * bs
     sub = _choose([_sum([pa_ref[leaf0 + i * k + j] for j in range(k)]) for i in range(k)], u[3])
-    pos = _choose([pa_ref[leaf0 + sub * k + j] for j in range(k)], u[4])
-    pa_i = pa_ref[leaf0 + sub * k + pos]
+    leaves = [pa_ref[leaf0 + sub * k + j] for j in range(k)]
+    pos = _choose(leaves, u[4])
+    pa_i = _sum([jnp.where(pos == j, x, 0.0) for j, x in enumerate(leaves)])  # exact: one term is nonzero
 
     # replay._is_weights.
     ok = pa_i > 0
@@ -181,7 +188,7 @@ def sample_call(
         jax.ShapeDtypeStruct((batch_size,), jnp.float32),
         jax.ShapeDtypeStruct((batch_size,), jnp.int32),
     )
-    extra = {} if interpret else {"compiler_params": plgpu.CompilerParams(num_warps=2, num_stages=1)}
+    extra = {} if interpret else {"compiler_params": _compiler_params()}
     call = pl.pallas_call(kernel, out_shape=out, interpret=interpret, name="sspdqn_replay_sample", **extra)
     return call(
         key_data.astype(jnp.uint32), pa.reshape(-1), block_mass.reshape(-1), tier_count,
@@ -254,7 +261,7 @@ def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td
     state = (priority.reshape(-1), pa.reshape(-1), block_mass.reshape(-1), tier_count,
              max_priority.reshape(1), tier_mean_td)  # fmt: skip
     out = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state)
-    extra = {} if interpret else {"compiler_params": plgpu.CompilerParams(num_warps=2, num_stages=1)}
+    extra = {} if interpret else {"compiler_params": _compiler_params()}
     call = pl.pallas_call(
         functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret), out_shape=out, interpret=interpret,
         input_output_aliases={i: i for i in range(6)}, name="sspdqn_replay_update", **extra,

@@ -9,6 +9,7 @@ float rounding (the tests check the same on CPU, with the Pallas kernels in inte
 
 import functools
 import sys
+import time
 
 import jax
 import jax.numpy as jnp
@@ -47,15 +48,21 @@ def step(key, st, rp, impl):
 
 
 def main() -> int:
-    print(f"{jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}")
+    print(f"{jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}", flush=True)
     bad = 0
     run = {i: jax.jit(functools.partial(step, impl=i)) for i in ("xla", "kernel")}
     for name, rp in replay.PRESETS.items():
         for cap, fill in ((10_000, None), (1000, 700)):
-            st = filled(rp, cap, cap, fill)
+            t0 = time.perf_counter()
+            st = jax.block_until_ready(filled(rp, cap, cap, fill))
+            print(f"  {name} cap={cap}: filled in {time.perf_counter() - t0:.1f} s", flush=True)
             agree, wdiff = [], 0.0
             for i in range(10):
+                t0 = time.perf_counter()
                 a, b = (run[m](jax.random.key(i), st, rp) for m in ("xla", "kernel"))
+                if i == 0:
+                    jax.block_until_ready((a, b))
+                    print(f"  {name} cap={cap}: first call {time.perf_counter() - t0:.1f} s", flush=True)
                 eq = np.asarray(a[0]) == np.asarray(b[0])
                 agree.append(eq.mean())
                 bad += not np.array_equal(a[2], b[2])
