@@ -6,12 +6,12 @@ set -uo pipefail
 export PYTHONUNBUFFERED=1
 mkdir -p $OUT/k
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/k/gpu.txt 2>&1
-timeout 150 python benchmarks/gpu/check_kernels.py > $OUT/k/check.log 2>&1; echo "check rc=$?"
+timeout 120 python benchmarks/gpu/check_kernels.py > $OUT/k/check.log 2>&1; echo "check rc=$?"
 timeout 90 python benchmarks/gpu/profile_replay.py --cases uniform,ss_per_tree_kernel --iters 50 --out $OUT/k/profile \
   > $OUT/k/profile.log 2>&1; echo "profile rc=$?"
 rm -rf $OUT/k/profile/trace_*
 for w in 2 1 4; do
-  SSPDQN_PALLAS_WARPS=$w timeout 75 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
+  SSPDQN_PALLAS_WARPS=$w timeout 60 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
     --repeats 3 --methods compare_all@kernel --presets ss_per --vmap-max-capacity 0 --race-max-capacity 0 --no-flashbax \
     --out $OUT/k/replay_w$w > $OUT/k/replay_w$w.log 2>&1; echo "replay warps=$w rc=$?"
 done
