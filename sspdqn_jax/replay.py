@@ -354,15 +354,14 @@ def update_priorities(
 
 def _update_kernel(state, indices, td, tiers, params, backend, interpret=False) -> ReplayState:
     """update_priorities by the compiled kernel of `backend` ("cpu": C, "cuda": Pallas)."""
-    vec = jnp.stack([params.alpha, params.epsilon, params.tau_h, params.tau_l, params.retier])
-    call = (
-        replay_kernel.update_call
-        if backend == "cpu"
-        else functools.partial(replay_gpu.update_call, interpret=interpret)
-    )
+    prm = [params.alpha, params.epsilon, params.tau_h, params.tau_l, params.retier]
+    if backend == "cpu":
+        call, prm = replay_kernel.update_call, jnp.stack(prm).astype(jnp.float32)
+    else:  # the Pallas kernel takes them as separate inputs (no stacking kernel on a GPU)
+        call = functools.partial(replay_gpu.update_call, interpret=interpret)
     prio, pa, bm, tc, mp, mt = call(
         state.priority, state.pa, state.block_mass, state.tier_count, state.max_priority,
-        state.tier_mean_td, indices, td, tiers, vec.astype(jnp.float32),
+        state.tier_mean_td, indices, td, tiers, prm,
     )  # fmt: skip
     return state.replace(priority=prio, pa=pa, block_mass=bm, tier_count=tc, max_priority=mp, tier_mean_td=mt)
 
@@ -587,18 +586,16 @@ def _kernel_branches(impl: str, state: ReplayState, cpu_fits: bool, gpu_fits: bo
 
 def _draw_kernel(key, state, params, batch_size, backend, interpret=False):
     """(indices, weights, tiers) by the compiled kernel of `backend` ("cpu": C, "cuda": Pallas)."""
-    vec = jnp.concatenate(
-        [jnp.stack([params.ratio_mode.astype(jnp.float32)]), params.fixed_ratios,
-         jnp.stack([params.rho_min, params.is_mode.astype(jnp.float32), params.beta])]
-    )  # fmt: skip
-    call = (
-        replay_kernel.sample_call
-        if backend == "cpu"
-        else functools.partial(replay_gpu.sample_call, interpret=interpret)
-    )
+    prm = (params.ratio_mode, params.fixed_ratios, params.rho_min, params.is_mode, params.beta)
+    if backend == "cpu":
+        call = replay_kernel.sample_call
+        prm = jnp.concatenate([jnp.stack([prm[0].astype(jnp.float32)]), prm[1], jnp.stack(
+            [prm[2], prm[3].astype(jnp.float32), prm[4]])]).astype(jnp.float32)  # fmt: skip
+    else:  # the Pallas kernel takes them as separate inputs (no stacking kernel on a GPU)
+        call = functools.partial(replay_gpu.sample_call, interpret=interpret)
     return call(
         _key_words(key).astype(jnp.uint32), state.pa, state.block_mass, state.tier_count, state.count,
-        state.tier_mean_td, vec.astype(jnp.float32), batch_size,
+        state.tier_mean_td, prm, batch_size,
     )  # fmt: skip
 
 

@@ -45,8 +45,9 @@ _I = tuple(np.int32(v) for v in (0, 1, 2, 0))
 
 
 def _compiler_params():
-    # Warps per program: 2 by default (64 draws = 64 lanes); SSPDQN_PALLAS_WARPS overrides it, for benchmarks.
-    return plgpu.CompilerParams(num_warps=int(os.environ.get("SSPDQN_PALLAS_WARPS", "2")), num_stages=1)
+    # Warps per program: 1 by default (fastest of 1, 2, 4 on an H100 at batch 64, session 7: 25.2, 29.1 and
+    # 28.4 us per sample + update); SSPDQN_PALLAS_WARPS overrides it, for benchmarks.
+    return plgpu.CompilerParams(num_warps=int(os.environ.get("SSPDQN_PALLAS_WARPS", "1")), num_stages=1)
 
 
 def fits(k: int, batch: int) -> bool:
@@ -118,12 +119,12 @@ def _pick(vals, t):
     return jnp.where(t == _I[0], vals[0], jnp.where(t == _I[1], vals[1], vals[2]))
 
 
-def _sample_kernel(
-    key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, prm_ref, idx_ref, w_ref, tier_ref, *, nb, k
-):
+def _sample_kernel(key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, *refs, nb, k):
+    *prm_refs, idx_ref, w_ref, tier_ref = refs
     batch = idx_ref.shape[0]
     bs, groups = k * k, nb // k
-    prm = [prm_ref[i] for i in range(7)]
+    mode_ref, fixed_ref, rho_ref, is_ref, beta_ref = prm_refs
+    prm = [mode_ref[0], *(fixed_ref[t] for t in range(_NT)), rho_ref[0], is_ref[0], beta_ref[0]]
     mode, is_mode, beta = prm[0], prm[5], prm[6]
     sizes = [tc_ref[t] for t in range(_NT)]
     mean_td = [mt_ref[t] for t in range(_NT)]
@@ -177,9 +178,10 @@ def _sample_kernel(
 
 
 def sample_call(
-    key_data, pa, block_mass, tier_count, count, tier_mean_td, params_vec, batch_size, interpret=False
+    key_data, pa, block_mass, tier_count, count, tier_mean_td, params, batch_size, interpret=False
 ):
-    """(indices i32[B], weights f32[B], tiers i32[B]) by the sample kernel; see replay._draw_kernel."""
+    """(indices i32[B], weights f32[B], tiers i32[B]) by the sample kernel; see replay._draw_kernel.
+    `params`: (ratio_mode, fixed_ratios, rho_min, is_mode, beta) of ReplayParams."""
     _, nb, bs = pa.shape
     k = int(round(bs**0.5))
     kernel = functools.partial(_sample_kernel, nb=nb, k=k)
@@ -192,18 +194,26 @@ def sample_call(
     call = pl.pallas_call(kernel, out_shape=out, interpret=interpret, name="sspdqn_replay_sample", **extra)
     return call(
         key_data.astype(jnp.uint32), pa.reshape(-1), block_mass.reshape(-1), tier_count,
-        count.reshape(1), tier_mean_td, params_vec,
+        count.reshape(1), tier_mean_td, *_scalars(params),
     )  # fmt: skip
 
 
-def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, prm_ref,
-                   prio_ref, pa_ref, bm_ref, tc_ref, mp_ref, mt_ref, *, nb, bs, interpret):  # fmt: skip
+def _scalars(params):
+    """The parameters as separate inputs, scalars as [1] (vectors as they are), in their own dtypes: a
+    reshape is free, where stacking them into one f32 vector costs a kernel launch per call on a GPU
+    (~1.1 us each, measured in session 7)."""
+    return [jnp.asarray(x).reshape(-1) for x in params]
+
+
+def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb, bs,
+                   interpret):  # fmt: skip
     # The state inputs are aliased to the outputs: everything is read and written through the output refs
     # (in program order), so no load can be moved past a store to the same memory.
     del prio_in, pa_in, bm_in, tc_in, mp_in, mt_in
     n = idx_ref.shape[0]
     slots = nb * bs
-    alpha, eps, tau_h, tau_l, retier = (prm_ref[i] for i in range(5))
+    *prm_refs, prio_ref, pa_ref, bm_ref, tc_ref, mp_ref, mt_ref = refs
+    alpha, eps, tau_h, tau_l, retier = (r[0] for r in prm_refs)
     idx = idx_ref[...]
     d = jnp.abs(td_ref[...])
     given = tiers_ref[...]
@@ -254,9 +264,10 @@ def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, 
         plgpu.store(bm_ref.at[row], acc, mask=writes)
 
 
-def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td, indices, td, tiers, params_vec,
+def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td, indices, td, tiers, params,
                 interpret=False):  # fmt: skip
-    """The six updated state arrays, written in place (aliased); see replay._update_kernel."""
+    """The six updated state arrays, written in place (aliased); see replay._update_kernel.
+    `params`: (alpha, epsilon, tau_h, tau_l, retier) of ReplayParams."""
     _, nb, bs = pa.shape
     state = (priority.reshape(-1), pa.reshape(-1), block_mass.reshape(-1), tier_count,
              max_priority.reshape(1), tier_mean_td)  # fmt: skip
@@ -266,6 +277,6 @@ def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td
         functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret), out_shape=out, interpret=interpret,
         input_output_aliases={i: i for i in range(6)}, name="sspdqn_replay_update", **extra,
     )  # fmt: skip
-    prio, pa_o, bm, tc, mp, mt = call(*state, indices, td, tiers, params_vec)
+    prio, pa_o, bm, tc, mp, mt = call(*state, indices, td, tiers, *_scalars(params))
     return (prio.reshape(priority.shape), pa_o.reshape(pa.shape), bm.reshape(block_mass.shape), tc,
             mp.reshape(()), mt)  # fmt: skip

@@ -1,6 +1,6 @@
 """On the device: the compiled replay kernels (Pallas on a GPU, C on a CPU) against the XLA path.
 
-    python benchmarks/gpu/check_kernels.py
+    python benchmarks/gpu/check_kernels.py [--quick]
 
 Same key and state: the fraction of identical draws, the largest weight difference where the draws agree,
 the priority update field by field; alone and vmapped over the four presets. Exits 1 on a mismatch beyond
@@ -48,21 +48,28 @@ def step(key, st, rp, impl):
 
 
 def main() -> int:
+    caps = [(10_000, None), (1000, 700)]
+    if "--quick" in sys.argv:  # one capacity and the vmapped check: fewer compilations
+        caps = caps[:1]
     print(f"{jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}", flush=True)
     bad = 0
     run = {i: jax.jit(functools.partial(step, impl=i)) for i in ("xla", "kernel")}
     for name, rp in replay.PRESETS.items():
-        for cap, fill in ((10_000, None), (1000, 700)):
+        for cap, fill in caps:
             t0 = time.perf_counter()
             st = jax.block_until_ready(filled(rp, cap, cap, fill))
             print(f"  {name} cap={cap}: filled in {time.perf_counter() - t0:.1f} s", flush=True)
             agree, wdiff = [], 0.0
             for i in range(10):
-                t0 = time.perf_counter()
-                a, b = (run[m](jax.random.key(i), st, rp) for m in ("xla", "kernel"))
-                if i == 0:
-                    jax.block_until_ready((a, b))
-                    print(f"  {name} cap={cap}: first call {time.perf_counter() - t0:.1f} s", flush=True)
+                t = []
+                for m in ("xla", "kernel"):
+                    t0 = time.perf_counter()
+                    t.append(
+                        (jax.block_until_ready(run[m](jax.random.key(i), st, rp)), time.perf_counter() - t0)
+                    )
+                (a, ta), (b, tb) = t
+                if i == 0:  # the first call of each program at a new shape includes its compilation
+                    print(f"  {name} cap={cap}: first call xla {ta:.1f} s, kernel {tb:.1f} s", flush=True)
                 eq = np.asarray(a[0]) == np.asarray(b[0])
                 agree.append(eq.mean())
                 bad += not np.array_equal(a[2], b[2])
