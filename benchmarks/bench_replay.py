@@ -131,7 +131,7 @@ def replay_impl_used(impl: str, method: str, index: str) -> str:
         from sspdqn_jax import replay_kernel
 
         return "C kernel" if replay_kernel.available() else f"XLA path: C kernel {replay_kernel.status()}"
-    # On a GPU the Pallas kernels are opt-in (impl="kernel") until they have been run there.
+    # On a GPU the Pallas kernels are opt-in (impl="kernel"): slow to compile (docs/replay.md).
     return "Pallas kernel" if jax.default_backend() == "gpu" and impl == "kernel" else "XLA path"
 
 

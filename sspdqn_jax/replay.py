@@ -566,8 +566,8 @@ def _kernel_branches(impl: str, state: ReplayState, cpu_fits: bool, gpu_fits: bo
     kernel runs this call; the others (and every platform when empty) take the XLA path. `*_fits`: the
     call's shapes and options are ones that kernel handles. "auto" uses the default backend's kernel only,
     so a program never carries a custom call for another platform; "kernel" demands it. The Pallas kernels
-    are opt-in ("kernel" only) until they have run on a GPU: checked in interpret mode and by lowering to
-    Triton here, but no device time was left to run them (docs/replay.md)."""
+    are opt-in ("kernel" only): correct and ~2x faster than the XLA path on an H100, but slow to compile
+    (~50 s at 10k slots; docs/replay.md)."""
     if impl not in _IMPLS:
         raise ValueError(f"impl must be one of {_IMPLS}, got {impl!r}")
     if impl == "xla" or state.index != "tree":

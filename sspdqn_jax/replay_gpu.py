@@ -13,9 +13,11 @@ the default fan-out), batch a power of two <= MAX_BATCH (Triton vectors), update
 MAX_UPDATE draws (the duplicate check is a [n, n] tile). `interpret=True` runs the kernels on any backend
 (slowly), which is how the tests check them on a CPU.
 
-Status: opt-in (`impl="kernel"`). Checked against the XLA path in interpret mode and lowered to Triton IR
-for cuda in the tests, but not yet run on a GPU (no device time was left in session 6);
-benchmarks/gpu/lean.sh checks and times them there.
+Status: opt-in (`impl="kernel"`). On one H100 (session 7, benchmarks/RESULTS-replay.md) they give the XLA
+path's draws, weights and update, and cost 25.2 us per sample + update at 10k (XLA path 49.2 us, uniform
+buffer 10.9 us), but the unrolled tree compiles slowly (~50 s at 10k), so "auto" keeps the XLA path on a
+GPU. The separate parameter inputs came after that run and are checked on the CPU only (interpret mode,
+Triton lowering); benchmarks/gpu/final.sh checks and times them on a GPU.
 """
 
 import functools
