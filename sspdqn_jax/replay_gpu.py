@@ -116,12 +116,39 @@ def _ratios_quotas(mass, sizes, mean_td, prm, batch):
     return total, q
 
 
+def _row_sum(ref, start, k):
+    """[B]: sum of ref[start + j] for j < k, one [B, k'] tile gather (k' the next power of two; lanes past
+    k read `start` and count zero). One tile instead of k gathers of [B]: Triton's coalescing pass takes
+    time superlinear in the number of gathers (256 [64]-gathers: 21 s to compile on a 2-core CPU, one
+    [64, 256] tile: 1.5 s; session 7), and the unrolled tree had ~220 of them at 10k slots."""
+    kp = 1 << (k - 1).bit_length()
+    j = jnp.arange(kp, dtype=jnp.int32)[None, :]
+    ok = j < k
+    vals = ref[jnp.where(ok, start[:, None] + j, start[:, None])]
+    return jnp.sum(jnp.where(ok, vals, 0.0), axis=1)
+
+
+def _lane_sum(ref, start, k):
+    """[B]: the same sum as _row_sum by k gathers of [B], left to right (the version timed on an H100)."""
+    return _sum([ref[start + j] for j in range(k)])
+
+
+def _tiles() -> bool:
+    # SSPDQN_PALLAS_GATHER: "lane" (default: k gathers of [B] per sum, the version measured on an H100 in
+    # session 7, ~50 s to compile at 10k) or "tile" (one [B, k'] tile per sum: ~10x less compile time by
+    # Triton 3.9 on a CPU, not yet timed on a GPU). Read when a kernel is traced.
+    mode = os.environ.get("SSPDQN_PALLAS_GATHER", "lane")
+    if mode not in ("lane", "tile"):
+        raise ValueError(f'SSPDQN_PALLAS_GATHER must be "lane" or "tile", got {mode!r}')
+    return mode == "tile"
+
+
 def _pick(vals, t):
     """vals[t] for a vector of tier labels t (vals: three scalars or vectors)."""
     return jnp.where(t == _I[0], vals[0], jnp.where(t == _I[1], vals[1], vals[2]))
 
 
-def _sample_kernel(key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, *refs, nb, k):
+def _sample_kernel(key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, *refs, nb, k, tiles):
     *prm_refs, idx_ref, w_ref, tier_ref = refs
     batch = idx_ref.shape[0]
     bs, groups = k * k, nb // k
@@ -151,11 +178,11 @@ def _sample_kernel(key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, *refs, nb, 
     tier = jnp.where(flat, flat_tier, strat_tier)
 
     row0 = tier * nb  # block sums of the draw's tier start here
-    group_mass = [_sum([bm_ref[row0 + g * k + j] for j in range(k)]) for g in range(groups)]
-    group = _choose(group_mass, u[1])
+    row_sum = _row_sum if tiles else _lane_sum
+    group = _choose([row_sum(bm_ref, row0 + g * k, k) for g in range(groups)], u[1])
     block = group * k + _choose([bm_ref[row0 + group * k + j] for j in range(k)], u[2])
     leaf0 = (row0 + block) * bs
-    sub = _choose([_sum([pa_ref[leaf0 + i * k + j] for j in range(k)]) for i in range(k)], u[3])
+    sub = _choose([row_sum(pa_ref, leaf0 + i * k, k) for i in range(k)], u[3])
     leaves = [pa_ref[leaf0 + sub * k + j] for j in range(k)]
     pos = _choose(leaves, u[4])
     pa_i = _sum([jnp.where(pos == j, x, 0.0) for j, x in enumerate(leaves)])  # exact: one term is nonzero
@@ -186,7 +213,7 @@ def sample_call(
     `params`: (ratio_mode, fixed_ratios, rho_min, is_mode, beta) of ReplayParams."""
     _, nb, bs = pa.shape
     k = int(round(bs**0.5))
-    kernel = functools.partial(_sample_kernel, nb=nb, k=k)
+    kernel = functools.partial(_sample_kernel, nb=nb, k=k, tiles=_tiles())
     out = (
         jax.ShapeDtypeStruct((batch_size,), jnp.int32),
         jax.ShapeDtypeStruct((batch_size,), jnp.float32),
@@ -208,12 +235,12 @@ def _scalars(params):
 
 
 def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb, bs,
-                   interpret):  # fmt: skip
+                   interpret, tiles):  # fmt: skip
     # The state inputs are aliased to the outputs: everything is read and written through the output refs
     # (in program order), so no load can be moved past a store to the same memory.
     del prio_in, pa_in, bm_in, tc_in, mp_in, mt_in
     n = idx_ref.shape[0]
-    slots = nb * bs
+    slots, k = nb * bs, int(round(bs**0.5))
     *prm_refs, prio_ref, pa_ref, bm_ref, tc_ref, mp_ref, mt_ref = refs
     alpha, eps, tau_h, tau_l, retier = (r[0] for r in prm_refs)
     idx = idx_ref[...]
@@ -260,9 +287,12 @@ def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, 
     block = idx // bs
     for tiers in (cur, new):
         row = tiers * nb + block
-        acc = pa_ref[row * bs]
-        for i in range(1, bs):
-            acc = acc + pa_ref[row * bs + i]
+        if tiles:
+            acc = _row_sum(pa_ref, row * bs, k)
+            for i in range(1, k):  # sub-block by sub-block (one tile each, see _row_sum)
+                acc = acc + _row_sum(pa_ref, row * bs + i * k, k)
+        else:
+            acc = _lane_sum(pa_ref, row * bs, bs)
         plgpu.store(bm_ref.at[row], acc, mask=writes)
 
 
@@ -276,7 +306,7 @@ def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td
     out = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state)
     extra = {} if interpret else {"compiler_params": _compiler_params()}
     call = pl.pallas_call(
-        functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret), out_shape=out, interpret=interpret,
+        functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret, tiles=_tiles()), out_shape=out, interpret=interpret,
         input_output_aliases={i: i for i in range(6)}, name="sspdqn_replay_update", **extra,
     )  # fmt: skip
     prio, pa_o, bm, tc, mp, mt = call(*state, indices, td, tiers, *_scalars(params))

@@ -174,18 +174,21 @@ def test_without_kernels_auto_falls_back_to_xla(env, tmp_path):
 
 # ---------------------------------------------------------------- the Pallas (GPU) kernels, on this CPU
 
-pallas_draw = jax.jit(
-    functools.partial(replay._draw_kernel, backend="cuda", interpret=True), static_argnames="batch_size"
-)
 xla_draw = jax.jit(
     functools.partial(replay._draw_tree, search_method="compare_all"), static_argnames="batch_size"
 )
 
 
-@pytest.mark.parametrize("name", ["dqn", "per", "ss_per"])
-def test_pallas_kernel_draws_what_xla_draws_in_interpret_mode(name):
+@pytest.mark.parametrize("gather", ["lane", "tile"])
+@pytest.mark.parametrize("name,capacity", [("dqn", 1000), ("per", 1000), ("ss_per", 1000), ("ss_per", 4096)])
+def test_pallas_kernel_draws_what_xla_draws_in_interpret_mode(name, capacity, gather, monkeypatch):
+    # Fan-out 6 at 1,000 slots (tiles padded to 8 lanes, masked), 8 at 4,096 (no padding).
+    monkeypatch.setenv("SSPDQN_PALLAS_GATHER", gather)
+    pallas_draw = jax.jit(
+        functools.partial(replay._draw_kernel, backend="cuda", interpret=True), static_argnames="batch_size"
+    )  # a new jit per mode: the mode is read at trace time
     rp = replay.PRESETS[name]
-    state = random_state(rp, 1000, seed=7, fill=600)
+    state = random_state(rp, capacity, seed=7, fill=600)
     for i in range(3):
         a = xla_draw(jax.random.key(i), state, rp, batch_size=64)
         b = pallas_draw(jax.random.key(i), state, rp, batch_size=64)
@@ -195,7 +198,9 @@ def test_pallas_kernel_draws_what_xla_draws_in_interpret_mode(name):
         np.testing.assert_allclose(np.asarray(a[1])[eq], np.asarray(b[1])[eq], rtol=1e-5)
 
 
-def test_pallas_kernel_update_equals_xla_in_interpret_mode():
+@pytest.mark.parametrize("gather", ["lane", "tile"])
+def test_pallas_kernel_update_equals_xla_in_interpret_mode(gather, monkeypatch):
+    monkeypatch.setenv("SSPDQN_PALLAS_GATHER", gather)
     rp = replay.PRESETS["ss_per"]
     state = random_state(rp, 1000, seed=8, fill=800)
     idx = xla_draw(jax.random.key(1), state, rp, batch_size=64)[0]
@@ -229,6 +234,47 @@ def test_pallas_kernels_lower_to_triton_for_cuda():
                      (jax.vmap(step), (jax.random.split(jax.random.key(0), 3), jax.tree.map(lambda x: jnp.stack([x] * 3), state)))]:  # fmt: skip
         text = export.export(jax.jit(fn), platforms=["cuda"], disabled_checks=checks)(*args).mlir_module()
         assert text.count("xla.gpu.triton") == 2  # one sample kernel, one update kernel
+
+
+def test_pallas_kernels_gather_in_tiles(monkeypatch):
+    # Triton's compile time grows superlinearly with the number of gathers in a kernel (the unrolled tree
+    # took ~50 s to compile at 10k slots on an H100 host): with SSPDQN_PALLAS_GATHER=tile each sum of a
+    # level is one [B, k] tile gather.
+    reg = pytest.importorskip("jax._src.pallas.triton.pallas_call_registration")
+    if not hasattr(getattr(reg, "lowering", None), "lower_jaxpr_to_triton_module"):
+        pytest.skip("this jax lowers Pallas to Triton differently")
+    from jax import export
+
+    loads, orig = {}, reg.lowering.lower_jaxpr_to_triton_module
+
+    def count(*a, **k):
+        res = orig(*a, **k)
+        asm = res.module.operation.get_asm()
+        loads[asm.split("tt.func public @")[1].split("(")[0]] = asm.count("= tt.load")
+        return res
+
+    monkeypatch.setattr(reg.lowering, "lower_jaxpr_to_triton_module", count)
+    monkeypatch.setenv("SSPDQN_PALLAS_GATHER", "tile")
+    rp = replay.PRESETS["ss_per"]
+    state = replay.init(EXAMPLE, 10_000)  # fan-out 10: 10 groups of 10 blocks of 10 x 10 slots
+
+    def step(key, st):
+        ix, w, t = replay._draw_kernel(key, st, rp, 64, backend="cuda")
+        return replay._update_kernel(st, ix, w, t, rp, backend="cuda").block_mass
+
+    checks = [export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")]
+    export.export(jax.jit(step), platforms=["cuda"], disabled_checks=checks)(jax.random.key(0), state)
+    assert set(loads) == {"sspdqn_replay_sample", "sspdqn_replay_update"}, loads
+    # 65 and 51 with tiles ("lane": 245 and 231), most of them scalar parameter loads.
+    assert loads["sspdqn_replay_sample"] <= 80 and loads["sspdqn_replay_update"] <= 64, loads
+
+
+def test_pallas_gather_mode_is_checked(monkeypatch):
+    from sspdqn_jax import replay_gpu
+
+    monkeypatch.setenv("SSPDQN_PALLAS_GATHER", "tiles")
+    with pytest.raises(ValueError, match="SSPDQN_PALLAS_GATHER"):
+        replay_gpu._tiles()
 
 
 def test_unwritable_cache_builds_in_a_temporary_folder(tmp_path, monkeypatch):
