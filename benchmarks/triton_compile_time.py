@@ -55,6 +55,7 @@ def dump(args):
 
 def compile_(args):
     os.environ.setdefault("TRITON_DEFAULT_FP_FUSION", "0")
+    os.environ.setdefault("TRITON_ALWAYS_COMPILE", "1")  # no cache hits: every file is compiled and timed
     import triton
     from triton.backends.compiler import GPUTarget
 

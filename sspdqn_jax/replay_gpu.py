@@ -15,8 +15,10 @@ MAX_UPDATE draws (the duplicate check is a [n, n] tile). `interpret=True` runs t
 
 Status: opt-in (`impl="kernel"`). On one H100 (session 7, benchmarks/RESULTS-replay.md) they give the XLA
 path's draws, weights and update, and cost 25.2 us per sample + update at 10k (XLA path 49.2 us, uniform
-buffer 10.9 us), but the unrolled tree compiles slowly (~50 s at 10k), so "auto" keeps the XLA path on a
-GPU. The separate parameter inputs came after that run and are checked on the CPU only (interpret mode,
+buffer 10.9 us), but compile slowly (~50 s at 10k), so "auto" keeps the XLA path on a GPU. The compile time
+is Triton's coalescing pass, superlinear in the number of gathers: SSPDQN_PALLAS_GATHER=tile gathers each
+sum as one tile (~10x less compile time by Triton 3.9 on a CPU; not yet timed on a GPU). The separate
+parameter inputs and the tile mode came after the GPU run and are checked on the CPU only (interpret mode,
 Triton lowering); benchmarks/gpu/final.sh checks and times them on a GPU.
 """
 
