@@ -102,6 +102,14 @@ def table3(env, params_for, episodes):
     )
 
 
+# (flag, replay_impl, what the report calls it) of the optional SS-PER rows.
+EXTRA_IMPLS = (
+    ("race", "stratified_race", "with the race sampler"),
+    ("xla", "stratified_xla", "by the XLA path, no compiled replay kernels"),
+    ("kernel", "stratified_kernel", "by the compiled replay kernels"),
+)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", choices=["grid", "lidar"], default="grid")
@@ -142,21 +150,15 @@ def main(argv=None):
     dq, _, _ = time_chunks(env, params_for, args.ratio_agents, args.steps, args.repeats, ("dqn",), "uniform")
     ratio = dict(agents=args.ratio_agents, ss_per_us=ss["us_per_step"], uniform_dqn_us=dq["us_per_step"],
                  ratio=ss["us_per_step"] / dq["us_per_step"])  # fmt: skip
-    if args.race:  # the same SS-PER step with the exponential-race sampler (replay_impl="stratified_race")
-        sr, _, _ = time_chunks(
-            env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), "stratified_race"
-        )
-        ratio.update(ss_per_race_us=sr["us_per_step"], race_ratio=sr["us_per_step"] / dq["us_per_step"])
-    if args.xla:  # the same SS-PER step by the XLA path instead of the backend's compiled replay kernels
+    # The same SS-PER step by other replay implementations, each against the same uniform-buffer DQN step.
+    extras = [(name, impl, text) for name, impl, text in EXTRA_IMPLS if getattr(args, name)]
+    for name, impl, _ in extras:
         sx, _, _ = time_chunks(
-            env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), "stratified_xla"
+            env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), impl
         )
-        ratio.update(ss_per_xla_us=sx["us_per_step"], xla_ratio=sx["us_per_step"] / dq["us_per_step"])
-    if args.kernel:  # always by the backend's compiled kernels (the Pallas ones are opt-in on a GPU)
-        sk, _, _ = time_chunks(
-            env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), "stratified_kernel"
+        ratio.update(
+            {f"ss_per_{name}_us": sx["us_per_step"], f"{name}_ratio": sx["us_per_step"] / dq["us_per_step"]}
         )
-        ratio.update(ss_per_kernel_us=sk["us_per_step"], kernel_ratio=sk["us_per_step"] / dq["us_per_step"])
     print(json.dumps(ratio), flush=True)
     obs0, _ = env.reset(jax.random.key(0), params_for("shaped"))
     params0 = jax.tree.map(lambda x: x[0], state.params)
@@ -183,28 +185,12 @@ def main(argv=None):
         f"{ratio['uniform_dqn_us']:.0f} us per step = **{ratio['ratio']:.2f}x**",
         "",
         *(
-            [
-                f"... with the race sampler (stratified_race): {ratio['ss_per_race_us']:.0f} us = **{ratio['race_ratio']:.2f}x**",
+            line
+            for name, impl, text in extras
+            for line in (
+                f"... {text} ({impl}): {ratio[f'ss_per_{name}_us']:.0f} us = **{ratio[f'{name}_ratio']:.2f}x**",
                 "",
-            ]
-            if args.race
-            else []
-        ),
-        *(
-            [
-                f"... by the XLA path (stratified_xla, no compiled replay kernels): {ratio['ss_per_xla_us']:.0f} us = **{ratio['xla_ratio']:.2f}x**",
-                "",
-            ]
-            if args.xla
-            else []
-        ),
-        *(
-            [
-                f"... by the compiled replay kernels (stratified_kernel): {ratio['ss_per_kernel_us']:.0f} us = **{ratio['kernel_ratio']:.2f}x**",
-                "",
-            ]
-            if args.kernel
-            else []
+            )
         ),
         f"Decision latency (jitted greedy action, batch 1, dispatch included): **{latency:.3f} ms**",
     ]

@@ -356,7 +356,7 @@ def _update_kernel(state, indices, td, tiers, params, backend, interpret=False) 
     """update_priorities by the compiled kernel of `backend` ("cpu": C, "cuda": Pallas)."""
     prm = [params.alpha, params.epsilon, params.tau_h, params.tau_l, params.retier]
     if backend == "cpu":
-        call, prm = replay_kernel.update_call, jnp.stack(prm).astype(jnp.float32)
+        call, prm = replay_kernel.update_call, _f32_vector(prm)
     else:  # the Pallas kernel takes them as separate inputs (no stacking kernel on a GPU)
         call = functools.partial(replay_gpu.update_call, interpret=interpret)
     prio, pa, bm, tc, mp, mt = call(
@@ -588,15 +588,18 @@ def _draw_kernel(key, state, params, batch_size, backend, interpret=False):
     """(indices, weights, tiers) by the compiled kernel of `backend` ("cpu": C, "cuda": Pallas)."""
     prm = (params.ratio_mode, params.fixed_ratios, params.rho_min, params.is_mode, params.beta)
     if backend == "cpu":
-        call = replay_kernel.sample_call
-        prm = jnp.concatenate([jnp.stack([prm[0].astype(jnp.float32)]), prm[1], jnp.stack(
-            [prm[2], prm[3].astype(jnp.float32), prm[4]])]).astype(jnp.float32)  # fmt: skip
+        call, prm = replay_kernel.sample_call, _f32_vector(prm)
     else:  # the Pallas kernel takes them as separate inputs (no stacking kernel on a GPU)
         call = functools.partial(replay_gpu.sample_call, interpret=interpret)
     return call(
         _key_words(key).astype(jnp.uint32), state.pa, state.block_mass, state.tier_count, state.count,
         state.tier_mean_td, prm, batch_size,
     )  # fmt: skip
+
+
+def _f32_vector(values) -> jax.Array:
+    """The C kernels' parameter vector: the values (scalars or vectors, any dtype) raveled into one f32[n]."""
+    return jnp.concatenate([jnp.ravel(v).astype(jnp.float32) for v in values])
 
 
 def _draw_tree(key, state, params, batch_size, search_method):

@@ -200,9 +200,12 @@ def test_replay_impls_same_buffer_before_learning_then_learn():
     # transitions with the same tiers; afterwards the race trainer updates and its losses are finite.
     with pytest.raises(ValueError, match="replay_impl"):
         trainer.TrainConfig(replay_impl="race")
+    from sspdqn_jax import replay_kernel
+
     hp = _hp()
     out = {}
-    for impl in ("stratified", "stratified_race", "stratified_xla"):
+    kernel = ("stratified_kernel",) if replay_kernel.available() else ()
+    for impl in ("stratified", "stratified_race", "stratified_xla", *kernel):
         cfg = dataclasses.replace(CFG, chunk_steps=30, replay_impl=impl)
         t = trainer.make_train(ENV, cfg, hp.env)
         run = jax.jit(t.run_chunk)
@@ -227,12 +230,8 @@ def test_replay_impls_same_buffer_before_learning_then_learn():
         np.asarray(a.metrics.mean_loss)[written], np.asarray(x.metrics.mean_loss)[written], rtol=1e-3
     )
     # stratified_kernel demands the kernels: on a CPU with a compiler it is the default path exactly.
-    from sspdqn_jax import replay_kernel
-
-    if replay_kernel.available():
-        t = trainer.make_train(
-            ENV, dataclasses.replace(CFG, chunk_steps=30, replay_impl="stratified_kernel"), hp.env
+    if kernel:
+        run_k, k = out["stratified_kernel"]
+        np.testing.assert_array_equal(
+            np.asarray(run_k(k, hp).metrics.mean_loss), np.asarray(a.metrics.mean_loss)
         )
-        run = jax.jit(t.run_chunk)
-        k = run(run(jax.jit(t.init)(hp, jax.random.key(3)), hp), hp)
-        np.testing.assert_array_equal(np.asarray(k.metrics.mean_loss), np.asarray(a.metrics.mean_loss))
