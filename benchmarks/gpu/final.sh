@@ -8,10 +8,13 @@ export PYTHONUNBUFFERED=1
 mkdir -p $OUT/f
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gpu.txt 2>&1
 for g in tile lane; do
-  SSPDQN_PALLAS_GATHER=$g timeout 120 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
+  SSPDQN_PALLAS_GATHER=$g timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
   echo "check $g rc=$?"
-  SSPDQN_PALLAS_GATHER=$g timeout 100 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
+  SSPDQN_PALLAS_GATHER=$g timeout 90 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
     --repeats 3 --methods compare_all@kernel,compare_all@xla --presets ss_per --vmap-max-capacity 0 \
     --race-max-capacity 0 --no-flashbax --out $OUT/f/replay_$g > $OUT/f/replay_$g.log 2>&1; echo "replay $g rc=$?"
 done
 for g in tile lane; do echo "== $g"; grep -v "filled in" $OUT/f/check_$g.log; grep -h "C=" $OUT/f/replay_$g.log; done
+# The floor: the uniform step plus one or two trivial kernels on its dependency chain (kernel_floor.py).
+timeout 60 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
+cat $OUT/f/floor.log
