@@ -1,20 +1,20 @@
 #!/usr/bin/env bash
-# The next device call for the Pallas replay kernels (written in session 7, not yet run): both gather modes
-# (SSPDQN_PALLAS_GATHER=lane, the version timed in session 7; =tile, ~10x less compile time by Triton 3.9
-# on a CPU) checked against the XLA path (first-call times = compilation), then the 10k row of each beside
-# the XLA path and the uniform buffer. Writes under $OUT/f.
+# The next device call for the Pallas replay kernels (written in session 7, first run in session 8): the
+# floor (uniform step + trivial kernels), both gather modes (SSPDQN_PALLAS_GATHER=lane, the version timed in
+# session 7; =tile, ~10x less compile time by Triton 3.9 on a CPU) checked against the XLA path (first-call
+# times = compilation), then the 10k row of each beside the XLA path and the uniform buffer. Writes $OUT/f.
 set -uo pipefail
 export PYTHONUNBUFFERED=1
 mkdir -p $OUT/f
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gpu.txt 2>&1
+# The floor: the uniform step plus one or two trivial kernels on its dependency chain (kernel_floor.py).
+timeout 60 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
+cat $OUT/f/floor.log
 for g in tile lane; do
   SSPDQN_PALLAS_GATHER=$g timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
   echo "check $g rc=$?"
   SSPDQN_PALLAS_GATHER=$g timeout 90 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
     --repeats 3 --methods compare_all@kernel,compare_all@xla --presets ss_per --vmap-max-capacity 0 \
     --race-max-capacity 0 --no-flashbax --out $OUT/f/replay_$g > $OUT/f/replay_$g.log 2>&1; echo "replay $g rc=$?"
+  echo "== $g"; grep -v "filled in" $OUT/f/check_$g.log; grep -h "C=" $OUT/f/replay_$g.log
 done
-for g in tile lane; do echo "== $g"; grep -v "filled in" $OUT/f/check_$g.log; grep -h "C=" $OUT/f/replay_$g.log; done
-# The floor: the uniform step plus one or two trivial kernels on its dependency chain (kernel_floor.py).
-timeout 60 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
-cat $OUT/f/floor.log
