@@ -11,8 +11,11 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gp
 timeout 60 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
 cat $OUT/f/floor.log
 for g in tile lane; do
-  SSPDQN_PALLAS_GATHER=$g timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
-  echo "check $g rc=$?"
+  # CHECK_MODES (default both) limits the correctness checks, e.g. to "tile" when device time is short.
+  if [[ " ${CHECK_MODES:-tile lane} " == *" $g "* ]]; then
+    SSPDQN_PALLAS_GATHER=$g timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
+    echo "check $g rc=$?"
+  else echo "(check $g skipped)" > $OUT/f/check_$g.log; fi
   SSPDQN_PALLAS_GATHER=$g timeout 90 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
     --repeats 3 --methods compare_all@kernel,compare_all@xla --presets ss_per --vmap-max-capacity 0 \
     --race-max-capacity 0 --no-flashbax --out $OUT/f/replay_$g > $OUT/f/replay_$g.log 2>&1; echo "replay $g rc=$?"
