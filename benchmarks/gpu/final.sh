@@ -10,7 +10,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gp
 # The floor: the uniform step plus one or two trivial kernels on its dependency chain (kernel_floor.py).
 timeout 60 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
 cat $OUT/f/floor.log
-for g in tile lane; do
+for g in ${REPLAY_MODES:-tile lane}; do  # REPLAY_MODES: the gather modes to check and time
   # CHECK_MODES (default both) limits the correctness checks, e.g. to "tile" when device time is short.
   if [[ " ${CHECK_MODES:-tile lane} " == *" $g "* ]]; then
     SSPDQN_PALLAS_GATHER=$g timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
