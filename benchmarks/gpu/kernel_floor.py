@@ -10,6 +10,10 @@ already above 1.25x, no per-step sample kernel + update kernel can meet the goal
   python benchmarks/gpu/kernel_floor.py [--capacity 10000] [--batch 64] [--iters 200] [--repeats 5]
 
 On a CPU the kernels run in interpret mode (a correctness check of the script, not a timing).
+
+Read the added microseconds rather than the ratios: the carry is not donated and each call is timed whole,
+so the uniform row here (17-19 us on an H100, session 8) carries a per-call overhead that
+`bench_replay.py`'s uniform row (12.6 us) does not, which lowers every ratio here.
 """
 
 import argparse
