@@ -13,13 +13,13 @@ the default fan-out), batch a power of two <= MAX_BATCH (Triton vectors), update
 MAX_UPDATE draws (the duplicate check is a [n, n] tile). `interpret=True` runs the kernels on any backend
 (slowly), which is how the tests check them on a CPU.
 
-Status: opt-in (`impl="kernel"`). On one H100 (session 7, benchmarks/RESULTS-replay.md) they give the XLA
-path's draws, weights and update, and cost 25.2 us per sample + update at 10k (XLA path 49.2 us, uniform
-buffer 10.9 us), but compile slowly (~50 s at 10k), so "auto" keeps the XLA path on a GPU. The compile time
-is Triton's coalescing pass, superlinear in the number of gathers: SSPDQN_PALLAS_GATHER=tile gathers each
-sum as one tile (~10x less compile time by Triton 3.9 on a CPU; not yet timed on a GPU). The separate
-parameter inputs and the tile mode came after the GPU run and are checked on the CPU only (interpret mode,
-Triton lowering); benchmarks/gpu/final.sh checks and times them on a GPU.
+Status: opt-in (`impl="kernel"`). On one H100 (sessions 7 and 8, benchmarks/RESULTS-replay.md) they give the
+XLA path's draws, weights and update, and cost 25-33 us per sample + update at 10k (XLA path ~50 us, uniform
+buffer 11-13 us), but compile slowly (~55 s at 10k), so "auto" keeps the XLA path on a GPU. Two trivial
+kernels on the step's chain cost only ~1-2.5 us (benchmarks/gpu/kernel_floor.py): the time is spent inside,
+in each program's ~8 dependent memory rounds. The compile time is Triton's coalescing pass, superlinear in
+the number of gathers; SSPDQN_PALLAS_GATHER=tile gathers each sum as one tile (~10x less compile time by
+Triton 3.9 on a CPU) but runs 2.6x slower on the H100 (session 8), so "lane" is the default.
 """
 
 import functools
@@ -136,9 +136,9 @@ def _lane_sum(ref, start, k):
 
 
 def _tiles() -> bool:
-    # SSPDQN_PALLAS_GATHER: "lane" (default: k gathers of [B] per sum, the version measured on an H100 in
-    # session 7, ~50 s to compile at 10k) or "tile" (one [B, k'] tile per sum: ~10x less compile time by
-    # Triton 3.9 on a CPU, not yet timed on a GPU). Read when a kernel is traced.
+    # SSPDQN_PALLAS_GATHER: "lane" (default: k gathers of [B] per sum; ~55 s to compile at 10k, 32.8 us per
+    # step on an H100, session 8) or "tile" (one [B, k'] tile per sum: ~10x less compile time by Triton 3.9
+    # on a CPU, but 86.5 us per step on the same H100). Read when a kernel is traced.
     mode = os.environ.get("SSPDQN_PALLAS_GATHER", "lane")
     if mode not in ("lane", "tile"):
         raise ValueError(f'SSPDQN_PALLAS_GATHER must be "lane" or "tile", got {mode!r}')

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The next device call for the Pallas replay kernels (written in session 7, first run in session 8): the
+# One device call for the Pallas replay kernels (written in session 7, run in part in session 8, results in
+# benchmarks/gpu/2026-12-14-h100-s8/): the
 # floor (uniform step + trivial kernels), both gather modes (SSPDQN_PALLAS_GATHER=lane, the version timed in
 # session 7; =tile, ~10x less compile time by Triton 3.9 on a CPU) checked against the XLA path (first-call
 # times = compilation), then the 10k row of each beside the XLA path and the uniform buffer. Writes $OUT/f.
