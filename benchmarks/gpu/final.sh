@@ -11,6 +11,9 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gp
 # The floor: the uniform step plus one or two trivial kernels on its dependency chain (kernel_floor.py).
 timeout 60 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
 cat $OUT/f/floor.log
+# The two-round design probe (grid_probe.py, session 8): a grid of one program per draw, beside the uniform step.
+timeout 60 python benchmarks/gpu/grid_probe.py --repeats 5 > $OUT/f/probe.log 2>&1; echo "probe rc=$?"
+cat $OUT/f/probe.log
 for g in ${REPLAY_MODES:-tile lane}; do  # REPLAY_MODES: the gather modes to check and time
   # CHECK_MODES (default both) limits the correctness checks, e.g. to "tile" when device time is short.
   if [[ " ${CHECK_MODES:-tile lane} " == *" $g "* ]]; then
