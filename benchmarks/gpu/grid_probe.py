@@ -4,15 +4,15 @@ Session 8 measured that two trivial kernels on the step's chain cost ~1-2.5 us (
 library's Pallas kernels spend ~20 us inside (one program each, ~8 dependent memory rounds). This probe times
 the design RESULTS-replay.md proposes, before anyone writes it properly:
 
-- sample: a grid of B programs, one per draw. Each loads its tier's whole block-mass row (<= 128 blocks),
-  chooses a block by a cumsum in registers, then loads the chosen block's row of p^alpha and chooses a slot
+- sample: a grid of B programs, one per draw. Each loads the three tiers' whole block-mass rows (<= 128
+  blocks), picks its tier by the quotas and a block by a cumsum in registers, then loads the chosen block's row of p^alpha and chooses a slot
   the same way, then loads the slot's priority (three rounds, the last a scalar);
 - update: the leaf writes as XLA scatters, then a refresh kernel with a grid over the B draws, each
   recomputing its block's three tier sums from the leaves (one round; duplicates write equal values).
 
 It keeps the memory layout of `replay.ReplayState` (pa [3, n_blocks, block_size], block_mass
-[3, n_blocks]) but not all of its law: the tier of each draw is fixed beforehand (the real kernel would
-compute the quotas from the same block-mass loads, in the same round), the uniforms come from
+[3, n_blocks]) but not all of its law: each draw's tier comes from simplified quotas (fixed 0.6 : 0.3 : 0.1
+over the nonempty tiers, computed from the same block-mass loads, as the real kernel would), the uniforms come from
 `jax.random.uniform` outside the kernel, and the scalar bookkeeping (counts, eq. 2 means, max priority) is
 left out. So it is a lower bound for this design, to compare with kernel_floor.py's floor and with
 bench_replay.py's rows in the same call:
@@ -53,11 +53,21 @@ def _choose(row, u):
     return jnp.minimum(i, last)
 
 
-def _sample_kernel(tier_ref, u_ref, bm_ref, pa_ref, pr_ref, idx_ref, w_ref, *, nb, bs):
+def _sample_kernel(u_ref, bm_ref, pa_ref, pr_ref, idx_ref, w_ref, *, nb, bs, batch):
     j = pl.program_id(0)
-    t = tier_ref[j]
     lb = jnp.arange(_pow2(nb), dtype=jnp.int32)
-    masses = jnp.where(lb < nb, bm_ref[t * nb + jnp.minimum(lb, nb - 1)], 0.0)  # round 1
+    ok = lb < nb
+    rows = [jnp.where(ok, bm_ref[t * nb + jnp.minimum(lb, nb - 1)], 0.0) for t in range(_NT)]  # round 1
+    # This draw's tier from the tier masses of the same loads: fixed 0.6 : 0.3 : 0.1 quotas over the nonempty
+    # tiers, the remainder to tier L (the cost shape of the library's quota step, not its exact rule).
+    mass = [jnp.sum(r) for r in rows]
+    share = [jnp.where(m > 0, f, 0.0) for m, f in zip(mass, (0.6, 0.3, 0.1), strict=True)]
+    total = share[0] + share[1] + share[2]
+    q0 = jnp.floor(share[0] / total * batch).astype(jnp.int32)
+    q1 = jnp.floor(share[1] / total * batch).astype(jnp.int32)
+    zero, one, two = (np.int32(v) for v in range(_NT))  # typed constants: Triton wants matching types
+    t = jnp.where(j < q0, zero, jnp.where(j < q0 + q1, one, two))
+    masses = jnp.where(t == zero, rows[0], jnp.where(t == one, rows[1], rows[2]))
     block = _choose(masses, u_ref[2 * j])
     ls = jnp.arange(_pow2(bs), dtype=jnp.int32)
     base = (t * nb + block) * bs
@@ -85,13 +95,20 @@ def _extra():
     return {"compiler_params": plgpu.CompilerParams(num_warps=1, num_stages=1)}
 
 
-def sample_call(tiers, u, bm, pa, pr, nb, bs):
-    b = tiers.shape[0]
+def sample_call(u, bm, pa, pr, nb, bs):
+    b = u.shape[0] // 2
     out = (jax.ShapeDtypeStruct((b,), jnp.int32), jax.ShapeDtypeStruct((b,), jnp.float32))
-    kern = functools.partial(_sample_kernel, nb=nb, bs=bs)
-    return pl.pallas_call(kern, out_shape=out, grid=(b,), name="probe_sample", **_extra())(
-        tiers, u, bm, pa, pr
-    )
+    kern = functools.partial(_sample_kernel, nb=nb, bs=bs, batch=b)
+    return pl.pallas_call(kern, out_shape=out, grid=(b,), name="probe_sample", **_extra())(u, bm, pa, pr)
+
+
+def probe_tiers(bm, nb: int, batch: int) -> np.ndarray:
+    """The kernel's tier rule, in NumPy (for the check)."""
+    mass = np.asarray(bm).reshape(_NT, nb).sum(1)
+    share = np.where(mass > 0, [0.6, 0.3, 0.1], 0.0).astype(np.float32)
+    q = np.floor(share / share.sum() * batch).astype(int)
+    j = np.arange(batch)
+    return np.where(j < q[0], 0, np.where(j < q[0] + q[1], 1, 2))
 
 
 def refresh_call(idx, pa, bm, nb, bs):
@@ -127,14 +144,13 @@ def filled(key, capacity: int, alpha: float = 0.6):
 
 
 def probe_runner(batch: int, iters: int, nb: int, bs: int, alpha: float = 0.6):
-    tiers = jnp.asarray(np.arange(batch) * _NT // batch, jnp.int32)  # ~B/3 draws per tier
     slots = nb * bs
 
     def step(carry, key):
         storage, pa, bm, pr, acc = carry
         k1, k2 = jax.random.split(key)
         u = jax.random.uniform(k1, (2 * batch,))
-        idx, w = sample_call(tiers, u, bm, pa, pr, nb, bs)
+        idx, w = sample_call(u, bm, pa, pr, nb, bs)
         tr = jax.tree.map(lambda x: x[jnp.minimum(idx, x.shape[0] - 1)], storage)
         td = br.fake_td(k2, tr, batch)
         p = jnp.abs(td) + 0.01
@@ -156,9 +172,10 @@ def probe_runner(batch: int, iters: int, nb: int, bs: int, alpha: float = 0.6):
 def check(capacity: int = 1000, batch: int = 16) -> None:
     """The probe's draws equal a NumPy inverse CDF on the same uniforms, and the refresh equals the sums."""
     pa, bm, pr, nb, bs = filled(jax.random.key(1), capacity)
-    tiers = jnp.asarray(np.arange(batch) % _NT, jnp.int32)
+    tiers = probe_tiers(bm, nb, batch)
+    assert sorted(set(tiers.tolist())) == [0, 1, 2], tiers
     u = jax.random.uniform(jax.random.key(2), (2 * batch,))
-    idx, w = jax.jit(sample_call, static_argnums=(5, 6))(tiers, u, bm, pa, pr, nb, bs)
+    idx, w = jax.jit(sample_call, static_argnums=(4, 5))(u, bm, pa, pr, nb, bs)
     pa3, bm2, un = np.asarray(pa).reshape(_NT, nb, bs), np.asarray(bm).reshape(_NT, nb), np.asarray(u)
     agree = 0
     for j in range(batch):
