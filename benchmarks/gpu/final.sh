@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# One device call for the Pallas replay kernels (written in session 7, run in part in session 8, results in
-# benchmarks/gpu/2026-12-14-h100-s8/): the
-# floor (uniform step + trivial kernels), both gather modes (SSPDQN_PALLAS_GATHER=lane, the version timed in
-# session 7; =tile, ~10x less compile time by Triton 3.9 on a CPU) checked against the XLA path (first-call
-# times = compilation), then the 10k row of each beside the XLA path and the uniform buffer. Writes $OUT/f.
+# One device call for the GPU replay step (~3 min; results of its session-8 runs in
+# benchmarks/gpu/2026-12-14-h100-s8/): the floor (uniform step + trivial kernels, kernel_floor.py), the
+# two-round design probe (grid_probe.py), then the library's Pallas kernels beside the XLA path and the
+# uniform buffer at 10k. REPLAY_MODES picks the gather modes timed (default "lane"; "tile lane" for both) and
+# CHECK_MODES those checked against the XLA path first (default none: lane was checked in session 8; the
+# first-call times in the check are the compile times). Writes $OUT/f.
 set -uo pipefail
 export PYTHONUNBUFFERED=1
 mkdir -p $OUT/f
@@ -14,9 +15,8 @@ cat $OUT/f/floor.log
 # The two-round design probe (grid_probe.py, session 8): a grid of one program per draw, beside the uniform step.
 timeout 60 python benchmarks/gpu/grid_probe.py --repeats 5 > $OUT/f/probe.log 2>&1; echo "probe rc=$?"
 cat $OUT/f/probe.log
-for g in ${REPLAY_MODES:-tile lane}; do  # REPLAY_MODES: the gather modes to check and time
-  # CHECK_MODES (default both) limits the correctness checks, e.g. to "tile" when device time is short.
-  if [[ " ${CHECK_MODES:-tile lane} " == *" $g "* ]]; then
+for g in ${REPLAY_MODES:-lane}; do  # REPLAY_MODES: the gather modes to check and time
+  if [[ " ${CHECK_MODES:-} " == *" $g "* ]]; then
     SSPDQN_PALLAS_GATHER=$g timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
     echo "check $g rc=$?"
   else echo "(check $g skipped)" > $OUT/f/check_$g.log; fi
