@@ -23,7 +23,6 @@ On a CPU the kernels run in interpret mode and the script checks the probe's dra
 inverse-CDF on the same uniforms (a check of the script, not a timing).
 """
 
-import argparse
 import functools
 import sys
 import time
@@ -36,6 +35,9 @@ from jax.experimental import pallas as pl
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import bench_replay as br  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import kernel_floor  # noqa: E402
 
 _NT = 3
 
@@ -194,12 +196,7 @@ def check(capacity: int = 1000, batch: int = 16) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--capacity", type=int, default=10_000)
-    ap.add_argument("--batch", type=int, default=64)
-    ap.add_argument("--iters", type=int, default=200)
-    ap.add_argument("--repeats", type=int, default=5)
-    a = ap.parse_args()
+    a = kernel_floor.parse_args(__doc__)
     check()
     key = jax.random.key(0)
     example = br.transition_example((7, 7, 2), 6)

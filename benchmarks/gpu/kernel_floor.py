@@ -74,13 +74,18 @@ def runner(batch: int, iters: int, n_kernels: int):
     return run
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def parse_args(doc: str) -> argparse.Namespace:
+    """The options shared by the GPU step probes (this script and grid_probe.py)."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--capacity", type=int, default=10_000)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--iters", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=5)
-    a = ap.parse_args()
+    return ap.parse_args()
+
+
+def main() -> None:
+    a = parse_args(__doc__)
     key = jax.random.key(0)
     example = br.transition_example((7, 7, 2), 6)
     storage = br.random_batch(key, example, a.capacity)
