@@ -89,19 +89,13 @@ def _refresh_kernel(idx_ref, pa_ref, bm_in, bm_ref, *, nb, bs):
         bm_ref[t * nb + block] = jnp.sum(jnp.where(ls < bs, pa_ref[base + jnp.minimum(ls, bs - 1)], 0.0))
 
 
-def _extra():
-    if jax.default_backend() != "gpu":
-        return {"interpret": True}
-    from jax.experimental.pallas import triton as plgpu
-
-    return {"compiler_params": plgpu.CompilerParams(num_warps=1, num_stages=1)}
-
-
 def sample_call(u, bm, pa, pr, nb, bs):
     b = u.shape[0] // 2
     out = (jax.ShapeDtypeStruct((b,), jnp.int32), jax.ShapeDtypeStruct((b,), jnp.float32))
     kern = functools.partial(_sample_kernel, nb=nb, bs=bs, batch=b)
-    return pl.pallas_call(kern, out_shape=out, grid=(b,), name="probe_sample", **_extra())(u, bm, pa, pr)
+    return pl.pallas_call(
+        kern, out_shape=out, grid=(b,), name="probe_sample", **kernel_floor.pallas_options()
+    )(u, bm, pa, pr)
 
 
 def probe_tiers(bm, nb: int, batch: int) -> np.ndarray:
@@ -122,7 +116,7 @@ def refresh_call(idx, pa, bm, nb, bs):
         grid=(idx.shape[0],),
         input_output_aliases={2: 0},
         name="probe_refresh",
-        **_extra(),
+        **kernel_floor.pallas_options(),
     )(idx, pa, bm)
 
 

@@ -34,20 +34,18 @@ def _trivial(x_ref, acc_ref, out_ref):
     out_ref[...] = acc_ref[...] + x_ref[...].astype(jnp.float32)
 
 
-def trivial_call(x, acc, name):
-    interpret = jax.default_backend() != "gpu"
-    extra = {}
-    if not interpret:
-        from jax.experimental.pallas import triton as plgpu
+def pallas_options() -> dict:
+    """pallas_call options shared by the GPU step probes: Triton with one warp on a GPU, else interpret mode."""
+    if jax.default_backend() != "gpu":
+        return {"interpret": True}
+    from jax.experimental.pallas import triton as plgpu
 
-        extra["compiler_params"] = plgpu.CompilerParams(num_warps=1, num_stages=1)
-    return pl.pallas_call(
-        _trivial,
-        out_shape=jax.ShapeDtypeStruct(acc.shape, acc.dtype),
-        interpret=interpret,
-        name=name,
-        **extra,
-    )(x, acc)
+    return {"compiler_params": plgpu.CompilerParams(num_warps=1, num_stages=1)}
+
+
+def trivial_call(x, acc, name):
+    out = jax.ShapeDtypeStruct(acc.shape, acc.dtype)
+    return pl.pallas_call(_trivial, out_shape=out, name=name, **pallas_options())(x, acc)
 
 
 def runner(batch: int, iters: int, n_kernels: int):
