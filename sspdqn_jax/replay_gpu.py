@@ -43,6 +43,7 @@ MAX_UPDATE = 128
 _NT = 3
 _FLAT, _FIXED = 0, 1
 _IS_OFF, _IS_GLOBAL = 0, 2
+_MODES = ("lane", "tile", "grid")
 _TINY = float(jnp.finfo(jnp.float32).tiny)
 # Strongly typed int32 constants 0, 1, 2 (tier labels) and 0: the Triton lowering wants matching types.
 _I = tuple(np.int32(v) for v in (0, 1, 2, 0))
@@ -135,14 +136,15 @@ def _lane_sum(ref, start, k):
     return _sum([ref[start + j] for j in range(k)])
 
 
-def _tiles() -> bool:
-    # SSPDQN_PALLAS_GATHER: "lane" (default: k gathers of [B] per sum; ~55 s to compile at 10k, 32.8 us per
-    # step on an H100, session 8) or "tile" (one [B, k'] tile per sum: ~10x less compile time by Triton 3.9
-    # on a CPU, but 86.5 us per step on the same H100). Read when a kernel is traced.
+def _mode() -> str:
+    # SSPDQN_PALLAS_GATHER: "lane" (default: one program per buffer, k gathers of [B] per sum; ~55 s to
+    # compile at 10k, 32.8 us per step on an H100, session 8), "tile" (one [B, k'] tile per sum: ~10x less
+    # compile time by Triton 3.9 on a CPU, but 86.5 us per step on the same H100) or "grid" (one program per
+    # draw, see _grid_sample_kernel; session 9). Read when a kernel is traced.
     mode = os.environ.get("SSPDQN_PALLAS_GATHER", "lane")
-    if mode not in ("lane", "tile"):
-        raise ValueError(f'SSPDQN_PALLAS_GATHER must be "lane" or "tile", got {mode!r}')
-    return mode == "tile"
+    if mode not in _MODES:
+        raise ValueError(f"SSPDQN_PALLAS_GATHER must be one of {_MODES}, got {mode!r}")
+    return mode
 
 
 def _pick(vals, t):
@@ -215,18 +217,36 @@ def sample_call(
     `params`: (ratio_mode, fixed_ratios, rho_min, is_mode, beta) of ReplayParams."""
     _, nb, bs = pa.shape
     k = int(round(bs**0.5))
-    kernel = functools.partial(_sample_kernel, nb=nb, k=k, tiles=_tiles())
+    mode = _mode()
     out = (
         jax.ShapeDtypeStruct((batch_size,), jnp.int32),
         jax.ShapeDtypeStruct((batch_size,), jnp.float32),
         jax.ShapeDtypeStruct((batch_size,), jnp.int32),
     )
-    extra = {} if interpret else {"compiler_params": _compiler_params()}
-    call = pl.pallas_call(kernel, out_shape=out, interpret=interpret, name="sspdqn_replay_sample", **extra)
-    return call(
-        key_data.astype(jnp.uint32), pa.reshape(-1), block_mass.reshape(-1), tier_count,
-        count.reshape(1), tier_mean_td, *_scalars(params),
-    )  # fmt: skip
+    args = (key_data.astype(jnp.uint32), pa.reshape(-1), block_mass.reshape(-1), tier_count,
+            count.reshape(1), tier_mean_td, *_scalars(params))  # fmt: skip
+    if mode == "grid":
+        kernel = functools.partial(_grid_sample_kernel, nb=nb, k=k)
+        call = pl.pallas_call(kernel, out_shape=out, grid=(batch_size,), name="sspdqn_replay_sample_grid",
+                              **_options(interpret))  # fmt: skip
+        indices, raw, tiers = call(*args)
+        return indices, _normalise(raw, params[3]), tiers
+    kernel = functools.partial(_sample_kernel, nb=nb, k=k, tiles=mode == "tile")
+    call = pl.pallas_call(kernel, out_shape=out, name="sspdqn_replay_sample", **_options(interpret))
+    return call(*args)
+
+
+def _options(interpret: bool) -> dict:
+    return {"interpret": True} if interpret else {"compiler_params": _compiler_params()}
+
+
+def _normalise(raw, is_mode):
+    """The grid kernel's weights, finished as replay._is_weights does: divided by the batch maximum (a
+    reduction over the programs, so in XLA: it fuses into the consumer), 1 with IS off, 0 where the draw
+    found no mass (raw weight 0)."""
+    ok = raw > 0
+    w = raw / jnp.maximum(jnp.max(raw), _TINY)
+    return jnp.where(jnp.reshape(is_mode, ()) == _IS_OFF, 1.0, w) * ok.astype(jnp.float32)
 
 
 def _scalars(params):
@@ -237,7 +257,7 @@ def _scalars(params):
 
 
 def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb, bs,
-                   interpret, tiles):  # fmt: skip
+                   interpret, mode):  # fmt: skip
     # The state inputs are aliased to the outputs: everything is read and written through the output refs
     # (in program order), so no load can be moved past a store to the same memory.
     del prio_in, pa_in, bm_in, tc_in, mp_in, mt_in
@@ -280,16 +300,18 @@ def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, 
         for t in range(_NT)
     ]
     mp = jnp.maximum(mp0, jnp.max(jnp.where(writes, p, 0.0)))
-    if not interpret:  # (the interpreter runs the lanes in lockstep)
+    if not interpret and mode != "grid":  # (the interpreter runs the lanes in lockstep)
         plgpu.debug_barrier()  # every lane's writes land before the block sums are recomputed from the leaves
     for t in range(_NT):
         tc_ref[t] = tc[t]
         mt_ref[t] = mt[t]
     mp_ref[0] = mp
+    if mode == "grid":  # the block sums: _grid_refresh_kernel, one program per draw, after this kernel
+        return
     block = idx // bs
     for tiers in (cur, new):
         row = tiers * nb + block
-        if tiles:
+        if mode == "tile":
             acc = _row_sum(pa_ref, row * bs, k)
             for i in range(1, k):  # sub-block by sub-block (one tile each, see _row_sum)
                 acc = acc + _row_sum(pa_ref, row * bs + i * k, k)
@@ -306,11 +328,126 @@ def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td
     state = (priority.reshape(-1), pa.reshape(-1), block_mass.reshape(-1), tier_count,
              max_priority.reshape(1), tier_mean_td)  # fmt: skip
     out = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state)
-    extra = {} if interpret else {"compiler_params": _compiler_params()}
+    mode = _mode()
     call = pl.pallas_call(
-        functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret, tiles=_tiles()), out_shape=out, interpret=interpret,
-        input_output_aliases={i: i for i in range(6)}, name="sspdqn_replay_update", **extra,
+        functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret, mode=mode), out_shape=out,
+        input_output_aliases={i: i for i in range(6)}, name="sspdqn_replay_update", **_options(interpret),
     )  # fmt: skip
     prio, pa_o, bm, tc, mp, mt = call(*state, indices, td, tiers, *_scalars(params))
+    if mode == "grid":
+        refresh = pl.pallas_call(
+            functools.partial(_grid_refresh_kernel, nb=nb, k=int(round(bs**0.5))), out_shape=out[2],
+            grid=(indices.shape[0],), input_output_aliases={2: 0}, name="sspdqn_replay_refresh",
+            **_options(interpret),
+        )  # fmt: skip
+        bm = refresh(indices, pa_o, bm)
     return (prio.reshape(priority.shape), pa_o.reshape(pa.shape), bm.reshape(block_mass.shape), tc,
             mp.reshape(()), mt)  # fmt: skip
+
+
+# ---------------------------------------------------------------- "grid": one program per draw
+# The lane kernels above run one program per buffer, the batch's draws in the lanes of [B] vectors: every
+# tree level is a dependent round of gathers (~8 with one warp), ~20 us inside the kernels on an H100
+# (session 8), while two trivial kernels on the step's chain cost ~1-2.5 us (benchmarks/gpu/kernel_floor.py).
+# Here each draw is its own program (grid (B,)): it loads its tier's whole block-mass table as one
+# [groups, k] tile (the group and block choices then happen in registers), then the chosen block's k x k
+# leaves as one tile: two memory rounds. A row's prefix sums are masked sums of one [n, n] tile.
+
+
+def _pow2(n: int) -> int:
+    return 1 << (n - 1).bit_length()
+
+
+def _at(x, i):
+    """x[i] of a vector for a traced scalar i (exact: one term is nonzero)."""
+    return jnp.sum(jnp.where(jnp.arange(x.shape[0], dtype=jnp.int32) == i, x, jnp.zeros_like(x)))
+
+
+def _choose_row(x, u):
+    """replay._choose for one row x f32[n] (zero-padded) and a scalar u. The prefix sums are row sums of one
+    [n, n] tile whose row i keeps x[:i+1]: every row goes through the same reduction tree with the later
+    entries zeroed, and rounding is monotone, so they are monotone and flat exactly over zero masses, as
+    the sequential chain of the XLA path. A guard returns the last child with mass should rounding ever
+    land on a zero child."""
+    n = x.shape[0]
+    lanes = jnp.arange(n, dtype=jnp.int32)
+    c = jnp.sum(jnp.where(lanes[None, :] <= lanes[:, None], x[None, :], 0.0), axis=1)
+    total = jnp.max(c)
+    i = jnp.sum((c <= u * total).astype(jnp.int32))
+    i = jnp.minimum(i, jnp.sum((c < total).astype(jnp.int32)))
+    last = jnp.max(jnp.where(x > 0, lanes, _I[3]))
+    return jnp.where(_at(x, i) > 0, i, last)
+
+
+def _tile_offsets(rows: int, k: int):
+    """([rows', k'] offsets r * k + c, mask r < rows and c < k), padded to powers of two (Triton)."""
+    r = jnp.arange(_pow2(rows), dtype=jnp.int32)[:, None]
+    c = jnp.arange(_pow2(k), dtype=jnp.int32)[None, :]
+    ok = (r < rows) & (c < k)
+    return jnp.where(ok, r * k + c, _I[3]), ok
+
+
+def _grid_sample_kernel(key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, *refs, nb, k):
+    *prm_refs, idx_ref, w_ref, tier_ref = refs
+    batch, j = idx_ref.shape[0], pl.program_id(0)
+    bs, groups = k * k, nb // k
+    mode_ref, fixed_ref, rho_ref, is_ref, beta_ref = prm_refs
+    prm = [mode_ref[0], *(fixed_ref[t] for t in range(_NT)), rho_ref[0], is_ref[0], beta_ref[0]]
+    mode, is_mode, beta = prm[0], prm[5], prm[6]
+    sizes = [tc_ref[t] for t in range(_NT)]
+    mean_td = [mt_ref[t] for t in range(_NT)]
+    count = cnt_ref[0].astype(jnp.float32)
+    # Round 1: the three tiers' block masses as [groups, k] tiles (block g * k + c).
+    off, ok = _tile_offsets(groups, k)
+    tiles = [jnp.where(ok, bm_ref[t * nb + off], 0.0) for t in range(_NT)]
+    group_mass = [jnp.sum(x, axis=1) for x in tiles]
+    mass = [jnp.sum(g) for g in group_mass]
+    total, q = _ratios_quotas(mass, sizes, mean_td, prm, batch)
+
+    # This draw's five uniforms: jax.random.uniform(key, (5, B))[:, j].
+    ctr = j.astype(jnp.uint32) + jnp.uint32(batch) * jnp.arange(8, dtype=jnp.uint32)
+    u8 = threefry.uniform(key_ref[0], key_ref[1], ctr)
+    u = [_at(u8, r) for r in range(5)]
+    flat = mode == _FLAT
+    strat_tier = (j >= q[0]).astype(jnp.int32) + (j >= q[0] + q[1]).astype(jnp.int32)
+    tier = jnp.where(flat, _choose(mass, u[0]), strat_tier)
+
+    tile = _pick(tiles, tier)
+    group = _choose_row(_pick(group_mass, tier), u[1])
+    rows = jnp.arange(tile.shape[0], dtype=jnp.int32)[:, None]
+    block = group * k + _choose_row(jnp.sum(jnp.where(rows == group, tile, 0.0), axis=0), u[2])
+    # Round 2: the block's leaves as a [k, k] tile (sub-block s, slot c).
+    off, ok = _tile_offsets(k, k)
+    leaves = jnp.where(ok, pa_ref[(tier * nb + block) * bs + off], 0.0)
+    sub = _choose_row(jnp.sum(leaves, axis=1), u[3])
+    row = jnp.sum(
+        jnp.where(jnp.arange(leaves.shape[0], dtype=jnp.int32)[:, None] == sub, leaves, 0.0), axis=0
+    )
+    pos = _choose_row(row, u[4])
+    pa_i = _at(row, pos)
+
+    # replay._is_weights up to the batch maximum (_normalise, in XLA).
+    has = pa_i > 0
+    m_t = _pick(mass, tier)
+    n_group = jnp.where(flat, count, _pick(sizes, tier).astype(jnp.float32))
+    m_group = jnp.where(flat, total, m_t)
+    p_local = pa_i / jnp.where(m_group > 0, m_group, 1.0)
+    q_t = _pick(q, tier).astype(jnp.float32)
+    share = jnp.where(flat, p_local, q_t / batch * pa_i / jnp.where(m_t > 0, m_t, 1.0))
+    prob = jnp.where(is_mode == _IS_GLOBAL, share, p_local)
+    n_ref = jnp.where(is_mode == _IS_GLOBAL, count, n_group)
+    w = jnp.where(has, jnp.exp(-beta * jnp.log(n_ref * jnp.where(has, prob, 1.0))), 0.0)
+    idx_ref[j] = block * bs + sub * k + pos
+    w_ref[j] = w
+    tier_ref[j] = tier
+
+
+def _grid_refresh_kernel(idx_ref, pa_ref, bm_in, bm_ref, *, nb, k):
+    """Block sums of the draw's block, all three tiers, from the leaves the update kernel wrote (one
+    program per draw; draws of one block write equal values)."""
+    del bm_in  # aliased to bm_ref
+    bs = k * k
+    block = jnp.minimum(idx_ref[pl.program_id(0)] // bs, nb - 1)
+    off, ok = _tile_offsets(k, k)
+    for t in range(_NT):
+        bm_ref[t * nb + block] = jnp.sum(jnp.where(ok, pa_ref[(t * nb + block) * bs + off], 0.0))
