@@ -179,7 +179,7 @@ xla_draw = jax.jit(
 )
 
 
-@pytest.mark.parametrize("gather", ["lane", "tile"])
+@pytest.mark.parametrize("gather", ["lane", "tile", "grid"])
 @pytest.mark.parametrize("name,capacity", [("dqn", 1000), ("per", 1000), ("ss_per", 1000), ("ss_per", 4096)])
 def test_pallas_kernel_draws_what_xla_draws_in_interpret_mode(name, capacity, gather, monkeypatch):
     # Fan-out 6 at 1,000 slots (tiles padded to 8 lanes, masked), 8 at 4,096 (no padding).
@@ -198,7 +198,7 @@ def test_pallas_kernel_draws_what_xla_draws_in_interpret_mode(name, capacity, ga
         np.testing.assert_allclose(np.asarray(a[1])[eq], np.asarray(b[1])[eq], rtol=1e-5)
 
 
-@pytest.mark.parametrize("gather", ["lane", "tile"])
+@pytest.mark.parametrize("gather", ["lane", "tile", "grid"])
 def test_pallas_kernel_update_equals_xla_in_interpret_mode(gather, monkeypatch):
     monkeypatch.setenv("SSPDQN_PALLAS_GATHER", gather)
     rp = replay.PRESETS["ss_per"]
@@ -217,11 +217,13 @@ def test_pallas_kernel_update_equals_xla_in_interpret_mode(gather, monkeypatch):
     np.testing.assert_allclose(a.block_mass, b.block_mass, rtol=2e-6)
 
 
-def test_pallas_kernels_lower_to_triton_for_cuda():
+@pytest.mark.parametrize("gather,kernels", [("lane", 2), ("grid", 3)])
+def test_pallas_kernels_lower_to_triton_for_cuda(gather, kernels, monkeypatch):
     # Lowering for a GPU needs no GPU: this runs Pallas' Triton lowering (its shape and type rules) here,
     # alone and under vmap (a grid axis), so the GPU path cannot break unnoticed on a CPU-only CI.
     from jax import export
 
+    monkeypatch.setenv("SSPDQN_PALLAS_GATHER", gather)
     rp = replay.PRESETS["ss_per"]
     state = replay.init(EXAMPLE, 10_000)
 
@@ -233,7 +235,33 @@ def test_pallas_kernels_lower_to_triton_for_cuda():
     for fn, args in [(step, (jax.random.key(0), state)),
                      (jax.vmap(step), (jax.random.split(jax.random.key(0), 3), jax.tree.map(lambda x: jnp.stack([x] * 3), state)))]:  # fmt: skip
         text = export.export(jax.jit(fn), platforms=["cuda"], disabled_checks=checks)(*args).mlir_module()
-        assert text.count("xla.gpu.triton") == 2  # one sample kernel, one update kernel
+        # lane: one sample kernel, one update kernel; grid: + the block refresh
+        assert text.count("xla.gpu.triton") == kernels
+
+
+def test_pallas_grid_kernels_under_vmap_equal_each_alone(monkeypatch):
+    # The grid kernels index their outputs by program id; vmap prepends a grid axis, which must not shift it.
+    monkeypatch.setenv("SSPDQN_PALLAS_GATHER", "grid")
+    names = list(replay.PRESETS)
+    params = [replay.PRESETS[n] for n in names]
+    states = [random_state(p, 1000, seed=5 + i, fill=700) for i, p in enumerate(params)]
+    keys = jax.random.split(jax.random.key(9), len(names))
+
+    def step(key, st, rp):
+        ix, w, t = replay._draw_kernel(key, st, rp, 64, backend="cuda", interpret=True)
+        td = jax.random.normal(key, (64,))
+        new = replay._update_kernel(st, ix, td, t, rp, backend="cuda", interpret=True)
+        return ix, w, t, new.block_mass, new.tier_count
+
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *states)
+    both = jax.jit(jax.vmap(step))(keys, stacked, replay.stack_params(params))
+    one = jax.jit(step)
+    for i in range(len(names)):
+        alone = one(keys[i], states[i], params[i])
+        for j in (0, 2, 4):  # indices, tiers, counts: exact
+            np.testing.assert_array_equal(alone[j], both[j][i])
+        for j in (1, 3):  # weights, block sums: the interpreter's vmapped sums may round differently
+            np.testing.assert_allclose(alone[j], both[j][i], rtol=1e-6)
 
 
 def test_pallas_kernels_gather_in_tiles(monkeypatch):
@@ -274,7 +302,7 @@ def test_pallas_gather_mode_is_checked(monkeypatch):
 
     monkeypatch.setenv("SSPDQN_PALLAS_GATHER", "tiles")
     with pytest.raises(ValueError, match="SSPDQN_PALLAS_GATHER"):
-        replay_gpu._tiles()
+        replay_gpu._mode()
 
 
 def test_unwritable_cache_builds_in_a_temporary_folder(tmp_path, monkeypatch):
