@@ -2,7 +2,7 @@
 # One device call for the GPU replay step (~3 min; results of its runs in benchmarks/gpu/2026-12-14-h100-s8/
 # and -s9/): the floor (uniform step + trivial kernels, kernel_floor.py), the two-round design probe
 # (grid_probe.py), then the library's Pallas kernels beside the XLA path and the uniform buffer at 10k.
-# STAGES picks the parts (default "floor probe replay"); REPLAY_MODES the designs timed (default "grid lane";
+# STAGES picks the parts (default "floor probe replay"; "train" adds the fused train step); REPLAY_MODES the designs timed (default "grid lane";
 # any of lane, tile, grid) and CHECK_MODES those checked against the XLA path first (default "grid"; the
 # first-call times in the check are the compile times). Writes $OUT/f.
 set -uo pipefail
@@ -20,7 +20,7 @@ if [[ $STAGES == *" probe "* ]]; then
 timeout 60 python benchmarks/gpu/grid_probe.py --repeats 5 > $OUT/f/probe.log 2>&1; echo "probe rc=$?"
 cat $OUT/f/probe.log
 fi
-[[ $STAGES == *" replay "* ]] || exit 0
+if [[ $STAGES == *" replay "* ]]; then
 for g in ${REPLAY_MODES:-grid lane}; do  # REPLAY_MODES: the gather modes to check and time
   if [[ " ${CHECK_MODES-grid} " == *" $g "* ]]; then
     SSPDQN_PALLAS_GATHER=$g timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
@@ -31,3 +31,12 @@ for g in ${REPLAY_MODES:-grid lane}; do  # REPLAY_MODES: the gather modes to che
     --race-max-capacity 0 --no-flashbax --out $OUT/f/replay_$g > $OUT/f/replay_$g.log 2>&1; echo "replay $g rc=$?"
   echo "== $g"; grep -v "filled in" $OUT/f/check_$g.log; grep -h "C=" $OUT/f/replay_$g.log
 done
+fi
+# The fused train step (20 vmapped agents, grid world) by the XLA path and by the kernels of the first
+# REPLAY_MODES design, each against a uniform-buffer DQN step (bench_train.py; stage "train").
+if [[ $STAGES == *" train "* ]]; then
+  g=$(echo ${REPLAY_MODES:-grid lane} | cut -d" " -f1)
+  SSPDQN_PALLAS_GATHER=$g timeout 240 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 \
+    --repeats 3 --ratio-agents 20 --xla --kernel --out $OUT/f/train_$g > $OUT/f/train_$g.log 2>&1; echo "train $g rc=$?"
+  cat $OUT/f/train_$g/bench_train.md
+fi
