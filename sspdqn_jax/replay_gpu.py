@@ -1,25 +1,29 @@
-"""Pallas (Triton) GPU kernels for the replay step: `replay.sample` and `replay.update_priorities` as one
-kernel each.
+"""Pallas (Triton) GPU kernels for the replay step: `replay.sample` and `replay.update_priorities`.
 
 On a GPU the XLA path of the replay step is ~34 kernels a step at ~1.5 us each (per-kernel profile,
 benchmarks/RESULTS-replay.md, session 6), against ~7 for a uniform buffer: launch bound, not work bound.
-These two kernels do the same arithmetic as the XLA path and as the CPU kernels (kernels/replay_cpu.c):
-one program per buffer (vmap adds a grid axis), the batch's draws in the lanes of [B] vectors, every
-tree level a sequential prefix chain over gathered children (monotone, flat exactly over zero masses, as
-`replay._choose` needs), the uniforms from an in-kernel threefry-2x32 equal to `jax.random.uniform`'s.
+These kernels do the same arithmetic as the XLA path and as the CPU kernels (kernels/replay_cpu.c): the
+same four-level descent (group of k blocks, block, sub-block of k slots, slot) with monotone prefix sums,
+flat exactly over zero masses (as `replay._choose` needs), and uniforms from an in-kernel threefry-2x32 equal
+to `jax.random.uniform`'s. Three designs, chosen by SSPDQN_PALLAS_GATHER when a kernel is traced:
+
+- "lane" (default): one program per buffer (vmap adds a grid axis), the batch's draws in the lanes of [B]
+  vectors, every child of every tree level a gather of [B]; one sample and one update kernel. Correct on an
+  H100, 25-33 us per sample + update at 10k (XLA path ~50 us, uniform buffer 11-13 us; sessions 7-8), but
+  ~55 s to compile at 10k: each program walks ~8 dependent memory rounds, and Triton's coalescing pass is
+  superlinear in the number of gathers.
+- "tile": the same, each level's sums gathered as one [B, k'] tile (~10x less compile time by Triton 3.9 on
+  a CPU) but 2.6x slower to run on the H100 (session 8).
+- "grid" (session 9): one program per draw (grid (B,)): the draw's tier's whole block-mass table as one
+  [groups, k] tile, then the chosen block's k x k leaves as one tile (two memory rounds); weights divided
+  by the batch maximum in XLA. The update is the lane update kernel without its block refresh, then a
+  refresh kernel with one program per draw (its block's three tier sums from the leaves). ~1.5 s to compile
+  by the Triton 3.9 proxy at 10k and at 65,536 slots.
 
 Static limits (larger shapes take the XLA path): fan-out k <= MAX_FANOUT (capacity up to 65,536 slots at
 the default fan-out), batch a power of two <= MAX_BATCH (Triton vectors), update mini-batches of at most
 MAX_UPDATE draws (the duplicate check is a [n, n] tile). `interpret=True` runs the kernels on any backend
-(slowly), which is how the tests check them on a CPU.
-
-Status: opt-in (`impl="kernel"`). On one H100 (sessions 7 and 8, benchmarks/RESULTS-replay.md) they give the
-XLA path's draws, weights and update, and cost 25-33 us per sample + update at 10k (XLA path ~50 us, uniform
-buffer 11-13 us), but compile slowly (~55 s at 10k), so "auto" keeps the XLA path on a GPU. Two trivial
-kernels on the step's chain cost only ~1-2.5 us (benchmarks/gpu/kernel_floor.py): the time is spent inside,
-in each program's ~8 dependent memory rounds. The compile time is Triton's coalescing pass, superlinear in
-the number of gathers; SSPDQN_PALLAS_GATHER=tile gathers each sum as one tile (~10x less compile time by
-Triton 3.9 on a CPU) but runs 2.6x slower on the H100 (session 8), so "lane" is the default.
+(slowly), which is how the tests check them on a CPU. The kernels are opt-in (`impl="kernel"`).
 """
 
 import functools
