@@ -12,6 +12,7 @@ follows jax.default_backend()).
 
 import argparse
 import json
+import math
 import pathlib
 import platform
 import subprocess
@@ -123,7 +124,7 @@ def ours_filled(key, example, capacity: int, rp, index: str = "tree", rb=replay)
     return update(state, jnp.arange(capacity), jax.random.exponential(k3, (capacity,)), rp)
 
 
-def replay_impl_used(impl: str, method: str, index: str) -> str:
+def replay_impl_used(impl: str, method: str, index: str, state=None, batch: int = 64) -> str:
     """What impl='auto'/'kernel' runs here: the backend's compiled kernel, or the XLA path."""
     if method != "compare_all" or index != "tree":
         return "XLA path"
@@ -131,8 +132,12 @@ def replay_impl_used(impl: str, method: str, index: str) -> str:
         from sspdqn_jax import replay_kernel
 
         return "C kernel" if replay_kernel.available() else f"XLA path: C kernel {replay_kernel.status()}"
-    # On a GPU the Pallas kernels are opt-in (impl="kernel"): slow to compile (docs/replay.md).
-    return "Pallas kernel" if jax.default_backend() == "gpu" and impl == "kernel" else "XLA path"
+    # On a GPU "auto" takes the Pallas kernels of the "grid" design; the others only with impl="kernel".
+    from sspdqn_jax import replay_gpu
+
+    fit = state is None or replay_gpu.fits(math.isqrt(state.priority.shape[1]), batch)
+    gpu = jax.default_backend() == "gpu" and fit and (impl == "kernel" or replay_gpu.auto())
+    return "Pallas kernel" if gpu else "XLA path"
 
 
 # ---------------------------------------------------------------- uniform ring buffer
@@ -222,7 +227,7 @@ def main() -> None:
         "--methods",
         default="compare_all,scan",
         help="search methods of replay.sample, ':none' for a buffer without block index, '@xla' / '@kernel' for the XLA "
-        "path / the backend's compiled kernel (GPU: opt-in) instead of impl='auto' (e.g. compare_all,compare_all@xla); "
+        "path / the backend's compiled kernel instead of impl='auto' (e.g. compare_all,compare_all@xla); "
         "the first runs for every preset, the others for ss_per",
     )
     ap.add_argument("--race-max-capacity", type=int, default=100_000, help="race rows up to this capacity")
@@ -296,7 +301,7 @@ def main() -> None:
                 note = f"searchsorted {method}" if method != "race" else "exponential race"
                 note += "" if index == "tree" else ", no block index"
                 note += f", impl={impl}" + (
-                    f" ({replay_impl_used(impl, method, index)})" if impl != "xla" else ""
+                    f" ({replay_impl_used(impl, method, index, box[index], B)})" if impl != "xla" else ""
                 )
                 cases.append(Case(f"ours {name}", note, run, get, put))
 

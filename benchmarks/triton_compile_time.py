@@ -29,7 +29,7 @@ def dump(args):
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     orig = reg.lowering.lower_jaxpr_to_triton_module
-    mode = os.environ.get("SSPDQN_PALLAS_GATHER", "lane")
+    mode = os.environ.get("SSPDQN_PALLAS_GATHER", "grid")
 
     def grab(*a, **k):
         res = orig(*a, **k)

@@ -335,7 +335,7 @@ def update_priorities(
     slots' tiers before this update; entries < 0 also mean that); a tier absent from the mini-batch keeps its
     previous mean.
     A slot drawn several times takes the TD error of its last draw; unwritten slots are left alone.
-    `impl` (static): "auto" (the CPU kernel of `replay_kernel` where it applies, else XLA), "xla" or
+    `impl` (static): "auto" (the compiled kernel of the backend where it applies, else XLA), "xla" or
     "kernel" (error where it does not apply); both compute the same update (block sums may differ in the
     last bit: the kernel sums a block's leaves left to right).
     """
@@ -522,8 +522,9 @@ def sample(
     indices are 0 and the weights 0 (check `can_sample` first). `search_method` (static): "compare_all"
     (default, one fused compare-and-count pass, good on CPU and GPU for ~sqrt(C)-long rows) or a
     `jnp.searchsorted` method ("scan", "scan_unrolled", "sort").
-    `impl` (static): "auto" (default: on CPU the compiled kernel of `replay_kernel` for the default search
-    with a threefry key, the XLA path otherwise), "xla", or "kernel" (error where it does not apply). Both
+    `impl` (static): "auto" (default: the compiled kernels for the default search with a threefry key, C
+    on a CPU (`replay_kernel`), Pallas on a GPU (`replay_gpu`, where the shapes fit); the XLA path
+    otherwise), "xla", or "kernel" (error where it does not apply). Both
     draw the same indices from the same key and state (the kernel sums block masses left to right, so a
     draw can differ where a uniform falls within float rounding of a boundary).
     """
@@ -565,9 +566,9 @@ def _kernel_branches(impl: str, state: ReplayState, cpu_fits: bool, gpu_fits: bo
     """Static choice of compiled kernels: the platforms ("cpu": C via XLA FFI, "cuda": Pallas/Triton) whose
     kernel runs this call; the others (and every platform when empty) take the XLA path. `*_fits`: the
     call's shapes and options are ones that kernel handles. "auto" uses the default backend's kernel only,
-    so a program never carries a custom call for another platform; "kernel" demands it. The Pallas kernels
-    are opt-in ("kernel" only): correct and ~2x faster than the XLA path on an H100, but slow to compile
-    (~50 s at 10k slots; docs/replay.md)."""
+    so a program never carries a custom call for another platform; "kernel" demands it. On a GPU "auto"
+    takes the Pallas kernels of the default "grid" design (`replay_gpu.auto`: correct, 2x faster than the
+    XLA path on an H100 and ~1.5 s to compile); SSPDQN_GPU_KERNEL=0 turns that off (docs/replay.md)."""
     if impl not in _IMPLS:
         raise ValueError(f"impl must be one of {_IMPLS}, got {impl!r}")
     if impl == "xla" or state.index != "tree":
@@ -576,7 +577,7 @@ def _kernel_branches(impl: str, state: ReplayState, cpu_fits: bool, gpu_fits: bo
         return ()
     backend = jax.default_backend()
     cpu = cpu_fits and backend == "cpu" and replay_kernel.available()
-    gpu = gpu_fits and backend == "gpu" and impl == "kernel"
+    gpu = gpu_fits and backend == "gpu" and (impl == "kernel" or replay_gpu.auto())
     if impl == "kernel" and not (cpu or gpu):
         if backend == "cpu" and cpu_fits:
             raise RuntimeError(f'impl="kernel": CPU kernels {replay_kernel.status()}')

@@ -59,6 +59,12 @@ def _compiler_params():
     return plgpu.CompilerParams(num_warps=int(os.environ.get("SSPDQN_PALLAS_WARPS", "1")), num_stages=1)
 
 
+def auto() -> bool:
+    """Whether impl="auto" takes these kernels on a GPU: yes for the "grid" design (compiles in ~1.5 s),
+    unless SSPDQN_GPU_KERNEL=0; the slow-to-compile "lane" and "tile" designs only with impl="kernel"."""
+    return os.environ.get("SSPDQN_GPU_KERNEL", "1") != "0" and _mode() == "grid"
+
+
 def fits(k: int, batch: int) -> bool:
     return plgpu is not None and k <= MAX_FANOUT and batch <= MAX_BATCH and batch & (batch - 1) == 0
 
@@ -141,11 +147,11 @@ def _lane_sum(ref, start, k):
 
 
 def _mode() -> str:
-    # SSPDQN_PALLAS_GATHER: "lane" (default: one program per buffer, k gathers of [B] per sum; ~55 s to
-    # compile at 10k, 32.8 us per step on an H100, session 8), "tile" (one [B, k'] tile per sum: ~10x less
-    # compile time by Triton 3.9 on a CPU, but 86.5 us per step on the same H100) or "grid" (one program per
-    # draw, see _grid_sample_kernel; session 9). Read when a kernel is traced.
-    mode = os.environ.get("SSPDQN_PALLAS_GATHER", "lane")
+    # SSPDQN_PALLAS_GATHER: "grid" (default: one program per draw, see _grid_sample_kernel; 1.4 s to compile
+    # at 10k, 24.0 us per step on an H100, session 9), "lane" (one program per buffer, k gathers of [B] per
+    # sum; ~55 s to compile, 32.8 us, session 8) or "tile" (one [B, k'] tile per sum; 86.5 us). Read when a
+    # kernel is traced.
+    mode = os.environ.get("SSPDQN_PALLAS_GATHER", "grid")
     if mode not in _MODES:
         raise ValueError(f"SSPDQN_PALLAS_GATHER must be one of {_MODES}, got {mode!r}")
     return mode

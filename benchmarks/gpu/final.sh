@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # One device call for the GPU replay step (~3 min; results of its runs in benchmarks/gpu/2026-12-14-h100-s8/
-# and -s9/): the floor (uniform step + trivial kernels, kernel_floor.py), the two-round design probe
-# (grid_probe.py), then the library's Pallas kernels beside the XLA path and the uniform buffer at 10k.
-# STAGES picks the parts (default "floor probe replay"; "train" adds the fused train step); REPLAY_MODES the designs timed (default "grid lane";
+# and -s9/): the floor (uniform step + trivial kernels, kernel_floor.py), then the library's Pallas kernels
+# beside the XLA path and the uniform buffer at 10k, then the fused train step.
+# STAGES picks the parts (default "floor replay train"); REPLAY_MODES the designs timed (default "grid lane";
 # any of lane, tile, grid) and CHECK_MODES those checked against the XLA path first (default "grid"; the
 # first-call times in the check are the compile times). Writes $OUT/f.
 set -uo pipefail
@@ -10,15 +10,10 @@ export PYTHONUNBUFFERED=1
 mkdir -p $OUT/f
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gpu.txt 2>&1
 # The floor: the uniform step plus one or two trivial kernels on its dependency chain (kernel_floor.py).
-STAGES=" ${STAGES:-floor probe replay} "
+STAGES=" ${STAGES:-floor replay train} "
 if [[ $STAGES == *" floor "* ]]; then
 timeout 60 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
 cat $OUT/f/floor.log
-fi
-# The two-round design probe (grid_probe.py, session 8): a grid of one program per draw, beside the uniform step.
-if [[ $STAGES == *" probe "* ]]; then
-timeout 60 python benchmarks/gpu/grid_probe.py --repeats 5 > $OUT/f/probe.log 2>&1; echo "probe rc=$?"
-cat $OUT/f/probe.log
 fi
 if [[ $STAGES == *" replay "* ]]; then
 for g in ${REPLAY_MODES:-grid lane}; do  # REPLAY_MODES: the gather modes to check and time

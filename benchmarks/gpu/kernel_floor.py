@@ -35,7 +35,7 @@ def _trivial(x_ref, acc_ref, out_ref):
 
 
 def pallas_options() -> dict:
-    """pallas_call options shared by the GPU step probes: Triton with one warp on a GPU, else interpret mode."""
+    """pallas_call options: Triton with one warp on a GPU, interpret mode elsewhere."""
     if jax.default_backend() != "gpu":
         return {"interpret": True}
     from jax.experimental.pallas import triton as plgpu
@@ -73,7 +73,7 @@ def runner(batch: int, iters: int, n_kernels: int):
 
 
 def parse_args(doc: str) -> argparse.Namespace:
-    """The options shared by the GPU step probes (this script and grid_probe.py)."""
+    """The command-line options (capacity, batch, scan steps, repeats)."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--capacity", type=int, default=10_000)
     ap.add_argument("--batch", type=int, default=64)
