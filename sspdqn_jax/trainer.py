@@ -54,8 +54,8 @@ class TrainConfig:
     refresh_bank: bool = True
     """Regenerate the env's map bank (if it has one) at the start of every chunk."""
     replay_impl: str = "stratified"
-    """"stratified" (replay.py: every variant, tree descent over exact block sums, by the compiled C kernels
-    on CPU where they apply, else the XLA path; docs/replay.md), "stratified_xla" (the same, always
+    """"stratified" (replay.py: every variant, tree descent over exact block sums, by the compiled kernels
+    where they apply, C on CPU and Pallas on GPU, else the XLA path; docs/replay.md), "stratified_xla" (the same, always
     by the XLA path: the reference the kernels are tested against), "stratified_kernel" (the same, always by
     the backend's compiled kernels, C on CPU or Pallas on GPU; an error where none applies), "stratified_race"
     (replay.py, the same law drawn by an exponential race over the whole buffer with no block index: fewer,
