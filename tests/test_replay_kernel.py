@@ -311,3 +311,24 @@ def test_unwritable_cache_builds_in_a_temporary_folder(tmp_path, monkeypatch):
     monkeypatch.setenv("SSPDQN_KERNEL_CACHE", str(blocker / "cache"))
     lib = replay_kernel._build()
     assert lib.exists() and not str(lib).startswith(str(blocker))
+
+
+def test_auto_takes_the_grid_kernels_on_a_gpu(monkeypatch):
+    # Static dispatch only (no GPU here): "auto" takes the Pallas kernels of the default grid design where
+    # they fit, not the slow-to-compile lane/tile designs, and SSPDQN_GPU_KERNEL=0 turns them off.
+    from sspdqn_jax import replay_gpu
+
+    state = replay.init(EXAMPLE, 1000)
+    monkeypatch.setattr(replay.jax, "default_backend", lambda: "gpu")
+    monkeypatch.delenv("SSPDQN_PALLAS_GATHER", raising=False)
+    monkeypatch.delenv("SSPDQN_GPU_KERNEL", raising=False)
+    assert replay_gpu.auto()
+    assert replay._kernel_branches("auto", state, False, True, "sample") == ("cuda",)
+    assert replay._kernel_branches("auto", state, False, False, "sample") == ()  # shapes past the limits
+    assert replay._kernel_branches("xla", state, False, True, "sample") == ()
+    monkeypatch.setenv("SSPDQN_PALLAS_GATHER", "lane")
+    assert replay._kernel_branches("auto", state, False, True, "sample") == ()
+    assert replay._kernel_branches("kernel", state, False, True, "sample") == ("cuda",)
+    monkeypatch.setenv("SSPDQN_PALLAS_GATHER", "grid")
+    monkeypatch.setenv("SSPDQN_GPU_KERNEL", "0")
+    assert replay._kernel_branches("auto", state, False, True, "sample") == ()
