@@ -339,6 +339,15 @@ def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td
              max_priority.reshape(1), tier_mean_td)  # fmt: skip
     out = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state)
     mode = _mode()
+    if mode == "grid" and _fused_refresh():
+        call = pl.pallas_call(
+            functools.partial(_fused_update_kernel, nb=nb, bs=bs, interpret=interpret), out_shape=out,
+            grid=(indices.shape[0],), input_output_aliases={i: i for i in range(6)},
+            name="sspdqn_replay_update_fused", **_options(interpret),
+        )  # fmt: skip
+        prio, pa_o, bm, tc, mp, mt = call(*state, indices, td, tiers, *_scalars(params))
+        return (prio.reshape(priority.shape), pa_o.reshape(pa.shape), bm.reshape(block_mass.shape), tc,
+                mp.reshape(()), mt)  # fmt: skip
     call = pl.pallas_call(
         functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret, mode=mode), out_shape=out,
         input_output_aliases={i: i for i in range(6)}, name="sspdqn_replay_update", **_options(interpret),
@@ -461,3 +470,60 @@ def _grid_refresh_kernel(idx_ref, pa_ref, bm_in, bm_ref, *, nb, k):
     off, ok = _tile_offsets(k, k)
     for t in range(_NT):
         bm_ref[t * nb + block] = jnp.sum(jnp.where(ok, pa_ref[(t * nb + block) * bs + off], 0.0))
+
+
+def _fused_refresh() -> bool:
+    # SSPDQN_PALLAS_REFRESH: "kernel" (default: the grid update is the update kernel, then
+    # _grid_refresh_kernel) or "fused" (one kernel, _fused_update_kernel). Read when a kernel is traced.
+    mode = os.environ.get("SSPDQN_PALLAS_REFRESH", "kernel")
+    if mode not in ("kernel", "fused"):
+        raise ValueError(f'SSPDQN_PALLAS_REFRESH must be "kernel" or "fused", got {mode!r}')
+    return mode == "fused"
+
+
+# The program that writes the slots in _fused_update_kernel. The interpreter runs programs in order, so the
+# tests set it to the last one too: then every other program reads the slots before they are written.
+_WRITER = 0
+
+
+def _fused_update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb,
+                         bs, interpret):  # fmt: skip
+    """The grid update in one kernel, one program per draw: one program (_WRITER) runs the lane update
+    (reads, then its writes of the slots and the scalars); every program recomputes its draw's block sums.
+
+    That program is the only one that writes slots, so the others may read a slot before or after it is
+    written. They use only what the write does not change: whether the slot is valid (a written slot stays
+    valid), its new tier (from |delta|, or its current tier, kept, when retier is off) and p^alpha. Each
+    block sum is taken over the block's leaves with every slot this update writes replaced by the value
+    written, so it is the same whichever order the programs run in (and equal across the programs that
+    share a block)."""
+    *prm_refs, prio_ref, pa_ref, bm_ref, tc_ref, mp_ref, mt_ref = refs
+    j = pl.program_id(0)
+
+    @pl.when(j == _WRITER % idx_ref.shape[0])
+    def _():
+        _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb=nb,
+                       bs=bs, interpret=interpret, mode="grid")  # fmt: skip
+
+    n, slots = idx_ref.shape[0], nb * bs
+    alpha, eps, tau_h, tau_l, retier = (r[0] for r in prm_refs)
+    idx = idx_ref[...]
+    d = jnp.abs(td_ref[...])
+    member = [pa_ref[t * slots + idx] > 0 for t in range(_NT)]
+    valid = member[0] | member[1] | member[2]
+    cur = jnp.where(member[0], _I[0], jnp.where(member[1], _I[1], jnp.where(member[2], _I[2], _I[0])))
+    later_same = (idx[None, :] == idx[:, None]) & (jnp.arange(n)[None, :] > jnp.arange(n)[:, None])
+    writes = valid & (jnp.sum(later_same.astype(jnp.int32), axis=1) == _I[3])
+    pw = jnp.maximum(jnp.exp(alpha * jnp.log(d + eps)), _TINY)
+    new = jnp.where(retier > 0.5, jnp.where(d >= tau_h, _I[0], jnp.where(d >= tau_l, _I[1], _I[2])), cur)
+    block = jnp.minimum(idx_ref[j] // bs, nb - 1)
+    rel = idx - block * bs
+    hit = writes & (rel >= 0) & (rel < bs)
+    leaf = jnp.arange(_pow2(bs), dtype=jnp.int32)
+    ok = leaf < bs
+    match = hit[:, None] & (rel[:, None] == leaf[None, :])  # [n, leaves]: draw i writes this leaf
+    over = jnp.sum(match.astype(jnp.int32), axis=0) > 0
+    for t in range(_NT):
+        old = jnp.where(ok, pa_ref[(t * nb + block) * bs + jnp.where(ok, leaf, _I[3])], 0.0)
+        written = jnp.sum(jnp.where(match & (new[:, None] == _I[t]), pw[:, None], 0.0), axis=0)
+        bm_ref[t * nb + block] = jnp.sum(jnp.where(over, written, old))

@@ -198,9 +198,25 @@ def test_pallas_kernel_draws_what_xla_draws_in_interpret_mode(name, capacity, ga
         np.testing.assert_allclose(np.asarray(a[1])[eq], np.asarray(b[1])[eq], rtol=1e-5)
 
 
-@pytest.mark.parametrize("gather", ["lane", "tile", "grid"])
-def test_pallas_kernel_update_equals_xla_in_interpret_mode(gather, monkeypatch):
+@pytest.mark.parametrize(
+    "gather,refresh,writer",
+    [
+        ("lane", "kernel", 0),
+        ("tile", "kernel", 0),
+        ("grid", "kernel", 0),
+        ("grid", "fused", 0),
+        ("grid", "fused", -1),
+    ],
+)
+def test_pallas_kernel_update_equals_xla_in_interpret_mode(gather, refresh, writer, monkeypatch):
+    # grid + fused: one program writes the slots while every program refreshes its block; the interpreter
+    # runs programs in order, so with the writer first the others read the slots after the writes, with
+    # the writer last (-1) before them: both orders must give the same update.
+    from sspdqn_jax import replay_gpu
+
     monkeypatch.setenv("SSPDQN_PALLAS_GATHER", gather)
+    monkeypatch.setenv("SSPDQN_PALLAS_REFRESH", refresh)
+    monkeypatch.setattr(replay_gpu, "_WRITER", writer)
     rp = replay.PRESETS["ss_per"]
     state = random_state(rp, 1000, seed=8, fill=800)
     idx = xla_draw(jax.random.key(1), state, rp, batch_size=64)[0]
@@ -217,13 +233,16 @@ def test_pallas_kernel_update_equals_xla_in_interpret_mode(gather, monkeypatch):
     np.testing.assert_allclose(a.block_mass, b.block_mass, rtol=2e-6)
 
 
-@pytest.mark.parametrize("gather,kernels", [("lane", 2), ("grid", 3)])
-def test_pallas_kernels_lower_to_triton_for_cuda(gather, kernels, monkeypatch):
+@pytest.mark.parametrize(
+    "gather,refresh,kernels", [("lane", "kernel", 2), ("grid", "kernel", 3), ("grid", "fused", 2)]
+)
+def test_pallas_kernels_lower_to_triton_for_cuda(gather, refresh, kernels, monkeypatch):
     # Lowering for a GPU needs no GPU: this runs Pallas' Triton lowering (its shape and type rules) here,
     # alone and under vmap (a grid axis), so the GPU path cannot break unnoticed on a CPU-only CI.
     from jax import export
 
     monkeypatch.setenv("SSPDQN_PALLAS_GATHER", gather)
+    monkeypatch.setenv("SSPDQN_PALLAS_REFRESH", refresh)
     rp = replay.PRESETS["ss_per"]
     state = replay.init(EXAMPLE, 10_000)
 
@@ -235,13 +254,15 @@ def test_pallas_kernels_lower_to_triton_for_cuda(gather, kernels, monkeypatch):
     for fn, args in [(step, (jax.random.key(0), state)),
                      (jax.vmap(step), (jax.random.split(jax.random.key(0), 3), jax.tree.map(lambda x: jnp.stack([x] * 3), state)))]:  # fmt: skip
         text = export.export(jax.jit(fn), platforms=["cuda"], disabled_checks=checks)(*args).mlir_module()
-        # lane: one sample kernel, one update kernel; grid: + the block refresh
+        # lane: one sample kernel, one update kernel; grid: + the block refresh, unless fused
         assert text.count("xla.gpu.triton") == kernels
 
 
-def test_pallas_grid_kernels_under_vmap_equal_each_alone(monkeypatch):
+@pytest.mark.parametrize("refresh", ["kernel", "fused"])
+def test_pallas_grid_kernels_under_vmap_equal_each_alone(refresh, monkeypatch):
     # The grid kernels index their outputs by program id; vmap prepends a grid axis, which must not shift it.
     monkeypatch.setenv("SSPDQN_PALLAS_GATHER", "grid")
+    monkeypatch.setenv("SSPDQN_PALLAS_REFRESH", refresh)
     names = list(replay.PRESETS)
     params = [replay.PRESETS[n] for n in names]
     states = [random_state(p, 1000, seed=5 + i, fill=700) for i, p in enumerate(params)]
@@ -303,6 +324,9 @@ def test_pallas_gather_mode_is_checked(monkeypatch):
     monkeypatch.setenv("SSPDQN_PALLAS_GATHER", "tiles")
     with pytest.raises(ValueError, match="SSPDQN_PALLAS_GATHER"):
         replay_gpu._mode()
+    monkeypatch.setenv("SSPDQN_PALLAS_REFRESH", "fuse")
+    with pytest.raises(ValueError, match="SSPDQN_PALLAS_REFRESH"):
+        replay_gpu._fused_refresh()
 
 
 def test_unwritable_cache_builds_in_a_temporary_folder(tmp_path, monkeypatch):
