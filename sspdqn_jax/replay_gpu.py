@@ -17,8 +17,9 @@ to `jax.random.uniform`'s. Three designs, chosen by SSPDQN_PALLAS_GATHER when a 
 - "grid" (session 9): one program per draw (grid (B,)): the draw's tier's whole block-mass table as one
   [groups, k] tile, then the chosen block's k x k leaves as one tile (two memory rounds); weights divided
   by the batch maximum in XLA. The update is the lane update kernel without its block refresh, then a
-  refresh kernel with one program per draw (its block's three tier sums from the leaves). ~1.5 s to compile
-  by the Triton 3.9 proxy at 10k and at 65,536 slots.
+  refresh kernel with one program per draw (its block's three tier sums from the leaves), or with
+  SSPDQN_PALLAS_REFRESH=fused both in one kernel (_fused_update_kernel). ~1.5 s to compile by the Triton
+  3.9 proxy at 10k and at 65,536 slots; correct on an H100, 24.0 us per sample + update at 10k (session 9).
 
 Static limits (larger shapes take the XLA path): fan-out k <= MAX_FANOUT (capacity up to 65,536 slots at
 the default fan-out), batch a power of two <= MAX_BATCH (Triton vectors), update mini-batches of at most
