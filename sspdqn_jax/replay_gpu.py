@@ -163,16 +163,38 @@ def _pick(vals, t):
     return jnp.where(t == _I[0], vals[0], jnp.where(t == _I[1], vals[1], vals[2]))
 
 
+def _sample_scalars(prm_refs, tc_ref, mt_ref, cnt_ref):
+    """The sample kernels' scalar inputs: the parameters (ratio mode, three fixed ratios, rho_min, IS mode,
+    beta), the tier sizes, the tiers' mean |delta| (eq. 2 input) and the buffer's count as f32."""
+    mode_ref, fixed_ref, rho_ref, is_ref, beta_ref = prm_refs
+    prm = [mode_ref[0], *(fixed_ref[t] for t in range(_NT)), rho_ref[0], is_ref[0], beta_ref[0]]
+    sizes = [tc_ref[t] for t in range(_NT)]
+    mean_td = [mt_ref[t] for t in range(_NT)]
+    return prm, sizes, mean_td, cnt_ref[0].astype(jnp.float32)
+
+
+def _raw_weight(pa_i, tier, flat, count, sizes, mass, total, q, is_mode, beta, batch):
+    """replay._is_weights before the division by the batch maximum: (N P(i))^-beta, 0 where the draw found
+    no mass (pa_i = 0). Eq. (5) by default (N, P within the draw's group: its tier, or the whole buffer
+    when flat), or the global correction (N = buffer size, P = the slot's true marginal probability)."""
+    ok = pa_i > 0
+    m_t = _pick(mass, tier)
+    n_group = jnp.where(flat, count, _pick(sizes, tier).astype(jnp.float32))
+    m_group = jnp.where(flat, total, m_t)
+    p_local = pa_i / jnp.where(m_group > 0, m_group, 1.0)
+    q_t = _pick(q, tier).astype(jnp.float32)
+    share = jnp.where(flat, p_local, q_t / batch * pa_i / jnp.where(m_t > 0, m_t, 1.0))
+    prob = jnp.where(is_mode == _IS_GLOBAL, share, p_local)
+    n_ref = jnp.where(is_mode == _IS_GLOBAL, count, n_group)
+    return jnp.where(ok, jnp.exp(-beta * jnp.log(n_ref * jnp.where(ok, prob, 1.0))), 0.0)
+
+
 def _sample_kernel(key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, *refs, nb, k, tiles):
     *prm_refs, idx_ref, w_ref, tier_ref = refs
     batch = idx_ref.shape[0]
     bs, groups = k * k, nb // k
-    mode_ref, fixed_ref, rho_ref, is_ref, beta_ref = prm_refs
-    prm = [mode_ref[0], *(fixed_ref[t] for t in range(_NT)), rho_ref[0], is_ref[0], beta_ref[0]]
+    prm, sizes, mean_td, count = _sample_scalars(prm_refs, tc_ref, mt_ref, cnt_ref)
     mode, is_mode, beta = prm[0], prm[5], prm[6]
-    sizes = [tc_ref[t] for t in range(_NT)]
-    mean_td = [mt_ref[t] for t in range(_NT)]
-    count = cnt_ref[0].astype(jnp.float32)
     lanes = jnp.arange(batch, dtype=jnp.int32)
     # Tier masses: each tier's block sums, gathered in lanes of `batch` and summed lane-wise, then across.
     mass = []
@@ -204,15 +226,7 @@ def _sample_kernel(key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, *refs, nb, 
 
     # replay._is_weights.
     ok = pa_i > 0
-    m_t = _pick(mass, tier)
-    n_group = jnp.where(flat, count, _pick(sizes, tier).astype(jnp.float32))
-    m_group = jnp.where(flat, total, m_t)
-    p_local = pa_i / jnp.where(m_group > 0, m_group, 1.0)
-    q_t = _pick(q, tier).astype(jnp.float32)
-    share = jnp.where(flat, p_local, q_t / batch * pa_i / jnp.where(m_t > 0, m_t, 1.0))
-    prob = jnp.where(is_mode == _IS_GLOBAL, share, p_local)
-    n_ref = jnp.where(is_mode == _IS_GLOBAL, count, n_group)
-    w = jnp.where(ok, jnp.exp(-beta * jnp.log(n_ref * jnp.where(ok, prob, 1.0))), 0.0)
+    w = _raw_weight(pa_i, tier, flat, count, sizes, mass, total, q, is_mode, beta, batch)
     w = w / jnp.maximum(jnp.max(w), _TINY)
     w = jnp.where(is_mode == _IS_OFF, 1.0, w) * ok.astype(jnp.float32)
 
@@ -411,12 +425,8 @@ def _grid_sample_kernel(key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, *refs,
     *prm_refs, idx_ref, w_ref, tier_ref = refs
     batch, j = idx_ref.shape[0], pl.program_id(0)
     bs, groups = k * k, nb // k
-    mode_ref, fixed_ref, rho_ref, is_ref, beta_ref = prm_refs
-    prm = [mode_ref[0], *(fixed_ref[t] for t in range(_NT)), rho_ref[0], is_ref[0], beta_ref[0]]
+    prm, sizes, mean_td, count = _sample_scalars(prm_refs, tc_ref, mt_ref, cnt_ref)
     mode, is_mode, beta = prm[0], prm[5], prm[6]
-    sizes = [tc_ref[t] for t in range(_NT)]
-    mean_td = [mt_ref[t] for t in range(_NT)]
-    count = cnt_ref[0].astype(jnp.float32)
     # Round 1: the three tiers' block masses as [groups, k] tiles (block g * k + c).
     off, ok = _tile_offsets(groups, k)
     tiles = [jnp.where(ok, bm_ref[t * nb + off], 0.0) for t in range(_NT)]
@@ -447,16 +457,7 @@ def _grid_sample_kernel(key_ref, pa_ref, bm_ref, tc_ref, cnt_ref, mt_ref, *refs,
     pa_i = _at(row, pos)
 
     # replay._is_weights up to the batch maximum (_normalise, in XLA).
-    has = pa_i > 0
-    m_t = _pick(mass, tier)
-    n_group = jnp.where(flat, count, _pick(sizes, tier).astype(jnp.float32))
-    m_group = jnp.where(flat, total, m_t)
-    p_local = pa_i / jnp.where(m_group > 0, m_group, 1.0)
-    q_t = _pick(q, tier).astype(jnp.float32)
-    share = jnp.where(flat, p_local, q_t / batch * pa_i / jnp.where(m_t > 0, m_t, 1.0))
-    prob = jnp.where(is_mode == _IS_GLOBAL, share, p_local)
-    n_ref = jnp.where(is_mode == _IS_GLOBAL, count, n_group)
-    w = jnp.where(has, jnp.exp(-beta * jnp.log(n_ref * jnp.where(has, prob, 1.0))), 0.0)
+    w = _raw_weight(pa_i, tier, flat, count, sizes, mass, total, q, is_mode, beta, batch)
     idx_ref[j] = block * bs + sub * k + pos
     w_ref[j] = w
     tier_ref[j] = tier
