@@ -124,7 +124,7 @@ def ours_filled(key, example, capacity: int, rp, index: str = "tree", rb=replay)
     return update(state, jnp.arange(capacity), jax.random.exponential(k3, (capacity,)), rp)
 
 
-def replay_impl_used(impl: str, method: str, index: str, state=None, batch: int = 64) -> str:
+def replay_impl_used(impl: str, method: str, index: str, state, batch: int) -> str:
     """What impl='auto'/'kernel' runs here: the backend's compiled kernel, or the XLA path."""
     if method != "compare_all" or index != "tree":
         return "XLA path"
@@ -135,7 +135,7 @@ def replay_impl_used(impl: str, method: str, index: str, state=None, batch: int 
     # On a GPU "auto" takes the Pallas kernels of the "grid" design; the others only with impl="kernel".
     from sspdqn_jax import replay_gpu
 
-    fit = state is None or replay_gpu.fits(math.isqrt(state.priority.shape[1]), batch)
+    fit = replay_gpu.fits(math.isqrt(state.priority.shape[1]), batch)
     gpu = jax.default_backend() == "gpu" and fit and (impl == "kernel" or replay_gpu.auto())
     return "Pallas kernel" if gpu else "XLA path"
 

@@ -281,15 +281,30 @@ def _scalars(params):
     return [jnp.asarray(x).reshape(-1) for x in params]
 
 
+def _slot_writes(idx, d, pa_ref, prm_refs, slots):
+    """What an update does to its slots, from their tier rows of p^alpha: (valid, current tier, writes:
+    valid and the draw's last occurrence (a slot drawn twice takes its last TD error), p = |delta| + eps,
+    p^alpha, new tier (by |delta| with retier, else the current one))."""
+    alpha, eps, tau_h, tau_l, retier = (r[0] for r in prm_refs)
+    n = idx.shape[0]
+    member = [pa_ref[t * slots + idx] > 0 for t in range(_NT)]
+    valid = member[0] | member[1] | member[2]
+    cur = jnp.where(member[0], _I[0], jnp.where(member[1], _I[1], jnp.where(member[2], _I[2], _I[0])))
+    later_same = (idx[None, :] == idx[:, None]) & (jnp.arange(n)[None, :] > jnp.arange(n)[:, None])
+    writes = valid & (jnp.sum(later_same.astype(jnp.int32), axis=1) == _I[3])
+    p = d + eps
+    pw = jnp.maximum(jnp.exp(alpha * jnp.log(p)), _TINY)
+    new = jnp.where(retier > 0.5, jnp.where(d >= tau_h, _I[0], jnp.where(d >= tau_l, _I[1], _I[2])), cur)
+    return valid, cur, writes, p, pw, new
+
+
 def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb, bs,
                    interpret, mode):  # fmt: skip
     # The state inputs are aliased to the outputs: everything is read and written through the output refs
     # (in program order), so no load can be moved past a store to the same memory.
     del prio_in, pa_in, bm_in, tc_in, mp_in, mt_in
-    n = idx_ref.shape[0]
     slots, k = nb * bs, int(round(bs**0.5))
     *prm_refs, prio_ref, pa_ref, bm_ref, tc_ref, mp_ref, mt_ref = refs
-    alpha, eps, tau_h, tau_l, retier = (r[0] for r in prm_refs)
     idx = idx_ref[...]
     d = jnp.abs(td_ref[...])
     given = tiers_ref[...]
@@ -299,9 +314,7 @@ def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, 
     tc0 = [tc_ref[t] for t in range(_NT)]
     mt0 = [mt_ref[t] for t in range(_NT)]
     mp0 = mp_ref[0]
-    member = [pa_ref[t * slots + idx] > 0 for t in range(_NT)]
-    valid = member[0] | member[1] | member[2]
-    cur = jnp.where(member[0], _I[0], jnp.where(member[1], _I[1], jnp.where(member[2], _I[2], _I[0])))
+    valid, cur, writes, p, pw, new = _slot_writes(idx, d, pa_ref, prm_refs, slots)
     old = jnp.where(given < 0, cur, given)
     mt = []
     for t in range(_NT):  # eq. (2) input
@@ -309,11 +322,6 @@ def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, 
         n_t = jnp.sum(hit.astype(jnp.int32))
         s_t = jnp.sum(jnp.where(hit, d, 0.0))
         mt.append(jnp.where(n_t > 0, s_t / jnp.maximum(n_t, 1).astype(jnp.float32), mt0[t]))
-    later_same = (idx[None, :] == idx[:, None]) & (jnp.arange(n)[None, :] > jnp.arange(n)[:, None])
-    writes = valid & (jnp.sum(later_same.astype(jnp.int32), axis=1) == _I[3])
-    p = d + eps
-    pw = jnp.maximum(jnp.exp(alpha * jnp.log(p)), _TINY)
-    new = jnp.where(retier > 0.5, jnp.where(d >= tau_h, _I[0], jnp.where(d >= tau_l, _I[1], _I[2])), cur)
     if not interpret:
         plgpu.debug_barrier()  # every lane has read the slots before any lane writes one (duplicates)
     plgpu.store(prio_ref.at[idx], p, mask=writes)
@@ -354,21 +362,20 @@ def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td
              max_priority.reshape(1), tier_mean_td)  # fmt: skip
     out = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state)
     mode = _mode()
-    if mode == "grid" and _fused_refresh():
+    fused = mode == "grid" and _fused_refresh()
+    if fused:
         call = pl.pallas_call(
             functools.partial(_fused_update_kernel, nb=nb, bs=bs, interpret=interpret), out_shape=out,
             grid=(indices.shape[0],), input_output_aliases={i: i for i in range(6)},
             name="sspdqn_replay_update_fused", **_options(interpret),
         )  # fmt: skip
-        prio, pa_o, bm, tc, mp, mt = call(*state, indices, td, tiers, *_scalars(params))
-        return (prio.reshape(priority.shape), pa_o.reshape(pa.shape), bm.reshape(block_mass.shape), tc,
-                mp.reshape(()), mt)  # fmt: skip
-    call = pl.pallas_call(
-        functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret, mode=mode), out_shape=out,
-        input_output_aliases={i: i for i in range(6)}, name="sspdqn_replay_update", **_options(interpret),
-    )  # fmt: skip
+    else:
+        call = pl.pallas_call(
+            functools.partial(_update_kernel, nb=nb, bs=bs, interpret=interpret, mode=mode), out_shape=out,
+            input_output_aliases={i: i for i in range(6)}, name="sspdqn_replay_update", **_options(interpret),
+        )  # fmt: skip
     prio, pa_o, bm, tc, mp, mt = call(*state, indices, td, tiers, *_scalars(params))
-    if mode == "grid":
+    if mode == "grid" and not fused:
         refresh = pl.pallas_call(
             functools.partial(_grid_refresh_kernel, nb=nb, k=int(round(bs**0.5))), out_shape=out[2],
             grid=(indices.shape[0],), input_output_aliases={2: 0}, name="sspdqn_replay_refresh",
@@ -507,17 +514,8 @@ def _fused_update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td
         _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb=nb,
                        bs=bs, interpret=interpret, mode="grid")  # fmt: skip
 
-    n, slots = idx_ref.shape[0], nb * bs
-    alpha, eps, tau_h, tau_l, retier = (r[0] for r in prm_refs)
     idx = idx_ref[...]
-    d = jnp.abs(td_ref[...])
-    member = [pa_ref[t * slots + idx] > 0 for t in range(_NT)]
-    valid = member[0] | member[1] | member[2]
-    cur = jnp.where(member[0], _I[0], jnp.where(member[1], _I[1], jnp.where(member[2], _I[2], _I[0])))
-    later_same = (idx[None, :] == idx[:, None]) & (jnp.arange(n)[None, :] > jnp.arange(n)[:, None])
-    writes = valid & (jnp.sum(later_same.astype(jnp.int32), axis=1) == _I[3])
-    pw = jnp.maximum(jnp.exp(alpha * jnp.log(d + eps)), _TINY)
-    new = jnp.where(retier > 0.5, jnp.where(d >= tau_h, _I[0], jnp.where(d >= tau_l, _I[1], _I[2])), cur)
+    _, _, writes, _, pw, new = _slot_writes(idx, jnp.abs(td_ref[...]), pa_ref, prm_refs, nb * bs)
     block = jnp.minimum(idx_ref[j] // bs, nb - 1)
     rel = idx - block * bs
     hit = writes & (rel >= 0) & (rel < bs)

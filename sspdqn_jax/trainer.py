@@ -55,9 +55,9 @@ class TrainConfig:
     """Regenerate the env's map bank (if it has one) at the start of every chunk."""
     replay_impl: str = "stratified"
     """"stratified" (replay.py: every variant, tree descent over exact block sums, by the compiled kernels
-    where they apply, C on CPU and Pallas on GPU, else the XLA path; docs/replay.md), "stratified_xla" (the same, always
-    by the XLA path: the reference the kernels are tested against), "stratified_kernel" (the same, always by
-    the backend's compiled kernels, C on CPU or Pallas on GPU; an error where none applies), "stratified_race"
+    where they apply, C on CPU and Pallas on GPU, else the XLA path; docs/replay.md), "stratified_xla" (the
+    same, always by the XLA path: the reference the kernels are tested against), "stratified_kernel" (the
+    same, always by the backend's compiled kernels; an error where none applies), "stratified_race"
     (replay.py, the same law drawn by an exponential race over the whole buffer with no block index: fewer,
     wider kernels, for accelerators at small capacity) or "uniform" (replay_uniform.py: a plain uniform
     buffer, the baseline for measuring what stratification and prioritization cost; only the dqn preset is

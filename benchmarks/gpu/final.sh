@@ -2,9 +2,10 @@
 # One device call for the GPU replay step (~3 min; results of its runs in benchmarks/gpu/2026-12-14-h100-s8/
 # and -s9/): the floor (uniform step + trivial kernels, kernel_floor.py), then the library's Pallas kernels
 # beside the XLA path and the uniform buffer at 10k, then the fused train step.
-# STAGES picks the parts (default "floor replay train"); REPLAY_MODES the designs timed (default "grid lane";
-# any of lane, tile, grid) and CHECK_MODES those checked against the XLA path first (default "grid"; the
-# first-call times in the check are the compile times). Writes $OUT/f.
+# STAGES picks the parts (default "floor replay train"; "table" adds the full bench_replay table at 10k and
+# 1M); REPLAY_MODES the designs timed (default "grid lane"; any of lane, tile, grid, grid+fused: the grid
+# design with SSPDQN_PALLAS_REFRESH=fused) and CHECK_MODES those checked against the XLA path first (default
+# "grid"; the first-call times in the check are the compile times). Writes $OUT/f.
 set -uo pipefail
 export PYTHONUNBUFFERED=1
 mkdir -p $OUT/f
@@ -17,11 +18,12 @@ cat $OUT/f/floor.log
 fi
 if [[ $STAGES == *" replay "* ]]; then
 for g in ${REPLAY_MODES:-grid lane}; do  # REPLAY_MODES: the gather modes to check and time
+  export SSPDQN_PALLAS_REFRESH=kernel; [[ $g == *+fused ]] && export SSPDQN_PALLAS_REFRESH=fused
   if [[ " ${CHECK_MODES-grid} " == *" $g "* ]]; then
-    SSPDQN_PALLAS_GATHER=$g timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
+    SSPDQN_PALLAS_GATHER=${g%+fused} timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
     echo "check $g rc=$?"
   else echo "(check $g skipped)" > $OUT/f/check_$g.log; fi
-  SSPDQN_PALLAS_GATHER=$g timeout 90 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
+  SSPDQN_PALLAS_GATHER=${g%+fused} timeout 90 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
     --repeats 3 --methods compare_all@kernel,compare_all@xla --presets ss_per --vmap-max-capacity 0 \
     --race-max-capacity 0 --no-flashbax --out $OUT/f/replay_$g > $OUT/f/replay_$g.log 2>&1; echo "replay $g rc=$?"
   echo "== $g"; grep -v "filled in" $OUT/f/check_$g.log; grep -h "C=" $OUT/f/replay_$g.log
@@ -31,7 +33,14 @@ fi
 # REPLAY_MODES design, each against a uniform-buffer DQN step (bench_train.py; stage "train").
 if [[ $STAGES == *" train "* ]]; then
   g=$(echo ${REPLAY_MODES:-grid lane} | cut -d" " -f1)
-  SSPDQN_PALLAS_GATHER=$g timeout 240 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 \
+  export SSPDQN_PALLAS_REFRESH=kernel; [[ $g == *+fused ]] && export SSPDQN_PALLAS_REFRESH=fused
+  SSPDQN_PALLAS_GATHER=${g%+fused} timeout 240 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 \
     --repeats 3 --ratio-agents 20 --xla --kernel --out $OUT/f/train_$g > $OUT/f/train_$g.log 2>&1; echo "train $g rc=$?"
   cat $OUT/f/train_$g/bench_train.md
+fi
+# The full replay table (every preset, 10k and 1M, flashbax, the default kernels; stage "table").
+if [[ $STAGES == *" table "* ]]; then
+  SSPDQN_PALLAS_REFRESH=kernel timeout 150 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 3 \
+    --methods compare_all,compare_all@xla --race-max-capacity 0 --out $OUT/f/table > $OUT/f/table.log 2>&1
+  echo "table rc=$?"; grep -h "C=" $OUT/f/table.log
 fi
