@@ -13,7 +13,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gp
 # The floor: the uniform step plus one or two trivial kernels on its dependency chain (kernel_floor.py).
 STAGES=" ${STAGES:-floor replay train} "
 if [[ $STAGES == *" floor "* ]]; then
-timeout 60 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
+timeout 120 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
 cat $OUT/f/floor.log
 fi
 if [[ $STAGES == *" replay "* ]]; then
