@@ -285,17 +285,22 @@ def _slot_writes(idx, d, pa_ref, prm_refs, slots):
     """What an update does to its slots, from their tier rows of p^alpha: (valid, current tier, writes:
     valid and the draw's last occurrence (a slot drawn twice takes its last TD error), p = |delta| + eps,
     p^alpha, new tier (by |delta| with retier, else the current one))."""
-    alpha, eps, tau_h, tau_l, retier = (r[0] for r in prm_refs)
     n = idx.shape[0]
     member = [pa_ref[t * slots + idx] > 0 for t in range(_NT)]
     valid = member[0] | member[1] | member[2]
     cur = jnp.where(member[0], _I[0], jnp.where(member[1], _I[1], jnp.where(member[2], _I[2], _I[0])))
     later_same = (idx[None, :] == idx[:, None]) & (jnp.arange(n)[None, :] > jnp.arange(n)[:, None])
     writes = valid & (jnp.sum(later_same.astype(jnp.int32), axis=1) == _I[3])
+    return valid, cur, writes, *_written(d, cur, prm_refs)
+
+
+def _written(d, cur, prm_refs):
+    """(p = |delta| + eps, p^alpha, new tier: by |delta| with retier, else the current one) for |delta| d."""
+    alpha, eps, tau_h, tau_l, retier = (r[0] for r in prm_refs)
     p = d + eps
     pw = jnp.maximum(jnp.exp(alpha * jnp.log(p)), _TINY)
     new = jnp.where(retier > 0.5, jnp.where(d >= tau_h, _I[0], jnp.where(d >= tau_l, _I[1], _I[2])), cur)
-    return valid, cur, writes, p, pw, new
+    return p, pw, new
 
 
 def _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb, bs,
@@ -366,7 +371,7 @@ def update_call(priority, pa, block_mass, tier_count, max_priority, tier_mean_td
     if fused:
         call = pl.pallas_call(
             functools.partial(_fused_update_kernel, nb=nb, bs=bs, interpret=interpret), out_shape=out,
-            grid=(indices.shape[0],), input_output_aliases={i: i for i in range(6)},
+            grid=(indices.shape[0] + 1,), input_output_aliases={i: i for i in range(6)},
             name="sspdqn_replay_update_fused", **_options(interpret),
         )  # fmt: skip
     else:
@@ -497,33 +502,47 @@ _WRITER = 0
 
 def _fused_update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb,
                          bs, interpret):  # fmt: skip
-    """The grid update in one kernel, one program per draw: one program (_WRITER) runs the lane update
-    (reads, then its writes of the slots and the scalars); every program recomputes its draw's block sums.
+    """The grid update in one kernel of n + 1 programs: one (_WRITER) runs the lane update (reads, then its
+    writes of the slots and the scalars), each of the n others recomputes one draw's block sums (both
+    halves at once: the kernel takes as long as the longer, not the two in a row).
 
     That program is the only one that writes slots, so the others may read a slot before or after it is
     written. They use only what the write does not change: whether the slot is valid (a written slot stays
-    valid), its new tier (from |delta|, or its current tier, kept, when retier is off) and p^alpha. Each
-    block sum is taken over the block's leaves with every slot this update writes replaced by the value
-    written, so it is the same whichever order the programs run in (and equal across the programs that
-    share a block)."""
+    valid), its tier when retier is off (kept) and the leaves this update does not write. Each leaf of the
+    block that some draw hits takes the value the last such draw writes (p^alpha of its |delta|, in its new
+    tier), so each block sum is the same whichever order the programs run in (and equal across the
+    programs that share a block). The last draw per leaf is one [draws, leaves] max, where the duplicate
+    check over draw pairs would be another [n, n] tile and a per-tier overlay three more."""
     *prm_refs, prio_ref, pa_ref, bm_ref, tc_ref, mp_ref, mt_ref = refs
-    j = pl.program_id(0)
+    j, n = pl.program_id(0), idx_ref.shape[0]
+    writer = _WRITER % (n + 1)
 
-    @pl.when(j == _WRITER % idx_ref.shape[0])
+    @pl.when(j == writer)
     def _():
         _update_kernel(prio_in, pa_in, bm_in, tc_in, mp_in, mt_in, idx_ref, td_ref, tiers_ref, *refs, nb=nb,
                        bs=bs, interpret=interpret, mode="grid")  # fmt: skip
 
-    idx = idx_ref[...]
-    _, _, writes, _, pw, new = _slot_writes(idx, jnp.abs(td_ref[...]), pa_ref, prm_refs, nb * bs)
-    block = jnp.minimum(idx_ref[j] // bs, nb - 1)
-    rel = idx - block * bs
-    hit = writes & (rel >= 0) & (rel < bs)
+    @pl.when(j != writer)
+    def _():
+        _refresh_overlaid(
+            j - (j > writer).astype(jnp.int32), idx_ref, td_ref, pa_ref, bm_ref, prm_refs, nb, bs
+        )
+
+
+def _refresh_overlaid(draw, idx_ref, td_ref, pa_ref, bm_ref, prm_refs, nb, bs):
+    """_fused_update_kernel's refresh of one draw's block: its three tier sums over the leaves, each leaf
+    some draw hits taken as the last such draw writes it."""
+    n = idx_ref.shape[0]
+    block = jnp.minimum(idx_ref[draw] // bs, nb - 1)
+    rel = idx_ref[...] - block * bs
     leaf = jnp.arange(_pow2(bs), dtype=jnp.int32)
     ok = leaf < bs
-    match = hit[:, None] & (rel[:, None] == leaf[None, :])  # [n, leaves]: draw i writes this leaf
-    over = jnp.sum(match.astype(jnp.int32), axis=0) > 0
+    draws = jnp.arange(n, dtype=jnp.int32)[:, None]
+    last = jnp.max(jnp.where((rel[:, None] == leaf[None, :]) & ok[None, :], draws, -1), axis=0)
+    old = [jnp.where(ok, pa_ref[(t * nb + block) * bs + jnp.where(ok, leaf, _I[3])], 0.0) for t in range(_NT)]
+    member = [x > 0 for x in old]
+    cur = jnp.where(member[0], _I[0], jnp.where(member[1], _I[1], _I[2]))
+    hit = (last >= 0) & (member[0] | member[1] | member[2])
+    _, pw, new = _written(jnp.abs(td_ref[jnp.maximum(last, _I[3])]), cur, prm_refs)
     for t in range(_NT):
-        old = jnp.where(ok, pa_ref[(t * nb + block) * bs + jnp.where(ok, leaf, _I[3])], 0.0)
-        written = jnp.sum(jnp.where(match & (new[:, None] == _I[t]), pw[:, None], 0.0), axis=0)
-        bm_ref[t * nb + block] = jnp.sum(jnp.where(over, written, old))
+        bm_ref[t * nb + block] = jnp.sum(jnp.where(hit, jnp.where(new == _I[t], pw, 0.0), old[t]))

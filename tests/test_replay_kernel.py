@@ -199,25 +199,28 @@ def test_pallas_kernel_draws_what_xla_draws_in_interpret_mode(name, capacity, ga
 
 
 @pytest.mark.parametrize(
-    "gather,refresh,writer",
+    "gather,refresh,writer,retier",
     [
-        ("lane", "kernel", 0),
-        ("tile", "kernel", 0),
-        ("grid", "kernel", 0),
-        ("grid", "fused", 0),
-        ("grid", "fused", -1),
+        ("lane", "kernel", 0, True),
+        ("tile", "kernel", 0, True),
+        ("grid", "kernel", 0, True),
+        ("grid", "fused", 0, True),
+        ("grid", "fused", -1, True),
+        ("grid", "fused", 0, False),
+        ("grid", "fused", -1, False),
     ],
 )
-def test_pallas_kernel_update_equals_xla_in_interpret_mode(gather, refresh, writer, monkeypatch):
-    # grid + fused: one program writes the slots while every program refreshes its block; the interpreter
-    # runs programs in order, so with the writer first the others read the slots after the writes, with
-    # the writer last (-1) before them: both orders must give the same update.
+def test_pallas_kernel_update_equals_xla_in_interpret_mode(gather, refresh, writer, retier, monkeypatch):
+    # grid + fused: one program writes the slots while the others refresh the draws' blocks; the
+    # interpreter runs programs in order, so with the writer first the others read the slots after the
+    # writes, with the writer last (-1) before them: both orders must give the same update, with and
+    # without retiering (the refresh reads a written slot's tier back only when it is kept).
     from sspdqn_jax import replay_gpu
 
     monkeypatch.setenv("SSPDQN_PALLAS_GATHER", gather)
     monkeypatch.setenv("SSPDQN_PALLAS_REFRESH", refresh)
     monkeypatch.setattr(replay_gpu, "_WRITER", writer)
-    rp = replay.PRESETS["ss_per"]
+    rp = replay.PRESETS["ss_per"].replace(retier=jnp.float32(1.0 if retier else 0.0))
     state = random_state(rp, 1000, seed=8, fill=800)
     idx = xla_draw(jax.random.key(1), state, rp, batch_size=64)[0]
     idx = idx.at[5].set(idx[9]).at[40].set(999)  # a duplicate and an unwritten slot
