@@ -18,7 +18,7 @@ to `jax.random.uniform`'s. Three designs, chosen by SSPDQN_PALLAS_GATHER when a 
   [groups, k] tile, then the chosen block's k x k leaves as one tile (two memory rounds); weights divided
   by the batch maximum in XLA. The update is the lane update kernel without its block refresh, then a
   refresh kernel with one program per draw (its block's three tier sums from the leaves), or with
-  SSPDQN_PALLAS_REFRESH=fused both in one kernel (_fused_update_kernel). ~1.5 s to compile by the Triton
+  SSPDQN_PALLAS_REFRESH=fused both in one kernel of B + 1 programs (_fused_update_kernel). ~1.5 s to compile by the Triton
   3.9 proxy at 10k and at 65,536 slots; correct on an H100, 24.0 us per sample + update at 10k (session 9).
 
 Static limits (larger shapes take the XLA path): fan-out k <= MAX_FANOUT (capacity up to 65,536 slots at
