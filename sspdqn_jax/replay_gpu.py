@@ -419,10 +419,12 @@ def _choose_row(x, u):
     lanes = jnp.arange(n, dtype=jnp.int32)
     c = jnp.sum(jnp.where(lanes[None, :] <= lanes[:, None], x[None, :], 0.0), axis=1)
     total = jnp.max(c)
-    i = jnp.sum((c <= u * total).astype(jnp.int32))
-    i = jnp.minimum(i, jnp.sum((c < total).astype(jnp.int32)))
-    last = jnp.max(jnp.where(x > 0, lanes, _I[3]))
-    return jnp.where(_at(x, i) > 0, i, last)
+    # Two counts in one integer sum (n <= 256): prefix sums <= the target, and below the total (the clamp).
+    both = jnp.sum(jnp.where(c <= u * total, 1, 0) + jnp.where(c < total, 256, 0))
+    i = jnp.minimum(both & 255, both >> 8)
+    # The guard in one max: i itself (+ 1024) if it has mass, else the last child with mass.
+    g = jnp.max(jnp.where(x > 0, lanes + jnp.where(lanes == i, 1024, 0), _I[3]))
+    return jnp.where(g >= 1024, i, g)
 
 
 def _tile_offsets(rows: int, k: int):
