@@ -359,3 +359,22 @@ def test_auto_takes_the_grid_kernels_on_a_gpu(monkeypatch):
     monkeypatch.setenv("SSPDQN_PALLAS_GATHER", "grid")
     monkeypatch.setenv("SSPDQN_GPU_KERNEL", "0")
     assert replay._kernel_branches("auto", state, False, True, "sample") == ()
+
+
+def test_grid_choose_row_matches_the_xla_choice_and_never_picks_a_zero_child():
+    # The grid kernels' per-row choice (plain jnp, so it runs here as it is): the same child as
+    # replay._choose for rows with zero children, an all-zero row and uniforms at 0 and just below 1.
+    from sspdqn_jax import replay_gpu
+
+    rng = np.random.default_rng(3)
+    x = rng.exponential(size=(200, 16)).astype(np.float32) * (rng.random((200, 16)) < 0.6)
+    x[0] = 0.0
+    x[1, :] = 0.0
+    x[1, 15] = 1.0
+    u = rng.random(200).astype(np.float32)
+    u[:60:3], u[1:60:3] = 0.0, np.float32(1.0) - np.finfo(np.float32).epsneg
+    want = np.asarray(replay._choose(jnp.asarray(x), jnp.asarray(u), "compare_all"))
+    got = np.asarray(jax.vmap(replay_gpu._choose_row)(jnp.asarray(x), jnp.asarray(u)))
+    np.testing.assert_array_equal(got, want)
+    has = x.sum(axis=1) > 0
+    assert (x[np.arange(200), got][has] > 0).all() and got[0] == 0 and got[1] == 15
