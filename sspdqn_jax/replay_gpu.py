@@ -7,24 +7,26 @@ same four-level descent (group of k blocks, block, sub-block of k slots, slot) w
 flat exactly over zero masses (as `replay._choose` needs), and uniforms from an in-kernel threefry-2x32 equal
 to `jax.random.uniform`'s. Three designs, chosen by SSPDQN_PALLAS_GATHER when a kernel is traced:
 
-- "lane" (default): one program per buffer (vmap adds a grid axis), the batch's draws in the lanes of [B]
+- "lane": one program per buffer (vmap adds a grid axis), the batch's draws in the lanes of [B]
   vectors, every child of every tree level a gather of [B]; one sample and one update kernel. Correct on an
   H100, 25-33 us per sample + update at 10k (XLA path ~50 us, uniform buffer 11-13 us; sessions 7-8), but
   ~55 s to compile at 10k: each program walks ~8 dependent memory rounds, and Triton's coalescing pass is
   superlinear in the number of gathers.
 - "tile": the same, each level's sums gathered as one [B, k'] tile (~10x less compile time by Triton 3.9 on
   a CPU) but 2.6x slower to run on the H100 (session 8).
-- "grid" (session 9): one program per draw (grid (B,)): the draw's tier's whole block-mass table as one
-  [groups, k] tile, then the chosen block's k x k leaves as one tile (two memory rounds); weights divided
-  by the batch maximum in XLA. The update is the lane update kernel without its block refresh, then a
-  refresh kernel with one program per draw (its block's three tier sums from the leaves), or with
-  SSPDQN_PALLAS_REFRESH=fused both in one kernel of B + 1 programs (_fused_update_kernel). ~1.5 s to compile by the Triton
-  3.9 proxy at 10k and at 65,536 slots; correct on an H100, 24.0 us per sample + update at 10k (session 9).
+- "grid" (default, session 9): one program per draw (grid (B,)): the draw's tier's whole block-mass table
+  as one [groups, k] tile, then the chosen block's k x k leaves as one tile (two memory rounds); weights
+  divided by the batch maximum in XLA. The update is one kernel of B + 1 programs (_fused_update_kernel,
+  session 10): one runs the lane update without its block refresh while each other recomputes one draw's
+  block sums; SSPDQN_PALLAS_REFRESH=kernel splits it into the update kernel and a refresh kernel with one
+  program per draw. ~1.5 s to compile by the Triton 3.9 proxy at 10k and at 65,536 slots; correct on an
+  H100, 20.8-23.5 us per sample + update at 10k (two kernels for the update: 23.4-24.1 us; session 10).
 
 Static limits (larger shapes take the XLA path): fan-out k <= MAX_FANOUT (capacity up to 65,536 slots at
 the default fan-out), batch a power of two <= MAX_BATCH (Triton vectors), update mini-batches of at most
 MAX_UPDATE draws (the duplicate check is a [n, n] tile). `interpret=True` runs the kernels on any backend
-(slowly), which is how the tests check them on a CPU. The kernels are opt-in (`impl="kernel"`).
+(slowly), which is how the tests check them on a CPU. impl="auto" takes the grid design on a GPU (see
+auto()); impl="kernel" takes whichever design SSPDQN_PALLAS_GATHER names.
 """
 
 import functools
@@ -489,9 +491,10 @@ def _grid_refresh_kernel(idx_ref, pa_ref, bm_in, bm_ref, *, nb, k):
 
 
 def _fused_refresh() -> bool:
-    # SSPDQN_PALLAS_REFRESH: "kernel" (default: the grid update is the update kernel, then
-    # _grid_refresh_kernel) or "fused" (one kernel, _fused_update_kernel). Read when a kernel is traced.
-    mode = os.environ.get("SSPDQN_PALLAS_REFRESH", "kernel")
+    # SSPDQN_PALLAS_REFRESH: "fused" (default: the grid update is one kernel, _fused_update_kernel; 20.8-23.5
+    # us per sample + update on an H100, session 10) or "kernel" (the update kernel, then
+    # _grid_refresh_kernel: 23.4-24.1 us). Read when a kernel is traced.
+    mode = os.environ.get("SSPDQN_PALLAS_REFRESH", "fused")
     if mode not in ("kernel", "fused"):
         raise ValueError(f'SSPDQN_PALLAS_REFRESH must be "kernel" or "fused", got {mode!r}')
     return mode == "fused"

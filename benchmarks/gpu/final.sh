@@ -3,9 +3,10 @@
 # and -s9/): the floor (uniform step + trivial kernels, kernel_floor.py), then the library's Pallas kernels
 # beside the XLA path and the uniform buffer at 10k, then the fused train step.
 # STAGES picks the parts (default "floor replay train"; "table" adds the full bench_replay table at 10k and
-# 1M); REPLAY_MODES the designs timed (default "grid lane"; any of lane, tile, grid, grid+fused: the grid
-# design with SSPDQN_PALLAS_REFRESH=fused) and CHECK_MODES those checked against the XLA path first (default
-# "grid"; the first-call times in the check are the compile times). Writes $OUT/f.
+# 1M); REPLAY_MODES the designs timed (default "grid lane"; any of lane, tile, grid, and grid+kernel or
+# grid+fused: the grid design with SSPDQN_PALLAS_REFRESH set so, fused being the default) and CHECK_MODES
+# those checked against the XLA path first (default "grid"; the first-call times in the check are the
+# compile times). Writes $OUT/f, with "_" for "+" in file names (the device tool refuses "+").
 set -uo pipefail
 export PYTHONUNBUFFERED=1
 mkdir -p $OUT/f
@@ -18,29 +19,31 @@ cat $OUT/f/floor.log
 fi
 if [[ $STAGES == *" replay "* ]]; then
 for g in ${REPLAY_MODES:-grid lane}; do  # REPLAY_MODES: the gather modes to check and time
-  export SSPDQN_PALLAS_REFRESH=kernel; [[ $g == *+fused ]] && export SSPDQN_PALLAS_REFRESH=fused
+  export SSPDQN_PALLAS_REFRESH=fused; [[ $g == *+* ]] && export SSPDQN_PALLAS_REFRESH=${g#*+}
+  n=${g/+/_}
   if [[ " ${CHECK_MODES-grid} " == *" $g "* ]]; then
-    SSPDQN_PALLAS_GATHER=${g%+fused} timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$g.log 2>&1
+    SSPDQN_PALLAS_GATHER=${g%+*} timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$n.log 2>&1
     echo "check $g rc=$?"
-  else echo "(check $g skipped)" > $OUT/f/check_$g.log; fi
-  SSPDQN_PALLAS_GATHER=${g%+fused} timeout 90 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
+  else echo "(check $g skipped)" > $OUT/f/check_$n.log; fi
+  SSPDQN_PALLAS_GATHER=${g%+*} timeout 90 python benchmarks/bench_replay.py --capacities 10000 --batch 64 --iters 200 \
     --repeats 3 --methods compare_all@kernel,compare_all@xla --presets ss_per --vmap-max-capacity 0 \
-    --race-max-capacity 0 --no-flashbax --out $OUT/f/replay_$g > $OUT/f/replay_$g.log 2>&1; echo "replay $g rc=$?"
-  echo "== $g"; grep -v "filled in" $OUT/f/check_$g.log; grep -h "C=" $OUT/f/replay_$g.log
+    --race-max-capacity 0 --no-flashbax --out $OUT/f/replay_$n > $OUT/f/replay_$n.log 2>&1; echo "replay $g rc=$?"
+  echo "== $g"; grep -v "filled in" $OUT/f/check_$n.log; grep -h "C=" $OUT/f/replay_$n.log
 done
 fi
 # The fused train step (20 vmapped agents, grid world) by the XLA path and by the kernels of the first
 # REPLAY_MODES design, each against a uniform-buffer DQN step (bench_train.py; stage "train").
 if [[ $STAGES == *" train "* ]]; then
   g=$(echo ${REPLAY_MODES:-grid lane} | cut -d" " -f1)
-  export SSPDQN_PALLAS_REFRESH=kernel; [[ $g == *+fused ]] && export SSPDQN_PALLAS_REFRESH=fused
-  SSPDQN_PALLAS_GATHER=${g%+fused} timeout 240 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 \
-    --repeats 3 --ratio-agents 20 --xla --kernel --out $OUT/f/train_$g > $OUT/f/train_$g.log 2>&1; echo "train $g rc=$?"
-  cat $OUT/f/train_$g/bench_train.md
+  export SSPDQN_PALLAS_REFRESH=fused; [[ $g == *+* ]] && export SSPDQN_PALLAS_REFRESH=${g#*+}
+  n=${g/+/_}
+  SSPDQN_PALLAS_GATHER=${g%+*} timeout 240 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 \
+    --repeats 3 --ratio-agents 20 --xla --kernel --out $OUT/f/train_$n > $OUT/f/train_$n.log 2>&1; echo "train $g rc=$?"
+  cat $OUT/f/train_$n/bench_train.md
 fi
 # The full replay table (every preset, 10k and 1M, flashbax, the default kernels; stage "table").
 if [[ $STAGES == *" table "* ]]; then
-  SSPDQN_PALLAS_REFRESH=kernel timeout 150 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 3 \
+  SSPDQN_PALLAS_REFRESH=fused timeout 150 python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --repeats 3 \
     --methods compare_all,compare_all@xla --race-max-capacity 0 --out $OUT/f/table > $OUT/f/table.log 2>&1
   echo "table rc=$?"; grep -h "C=" $OUT/f/table.log
 fi
