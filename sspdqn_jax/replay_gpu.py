@@ -151,7 +151,7 @@ def _lane_sum(ref, start, k):
 
 def _mode() -> str:
     # SSPDQN_PALLAS_GATHER: "grid" (default: one program per draw, see _grid_sample_kernel; 1.4 s to compile
-    # at 10k, 24.0 us per step on an H100, session 9), "lane" (one program per buffer, k gathers of [B] per
+    # at 10k, 20.8-23.5 us per step on an H100, session 10), "lane" (one program per buffer, k gathers of [B] per
     # sum; ~55 s to compile, 32.8 us, session 8) or "tile" (one [B, k'] tile per sum; 86.5 us). Read when a
     # kernel is traced.
     mode = os.environ.get("SSPDQN_PALLAS_GATHER", "grid")
