@@ -378,3 +378,40 @@ def test_grid_choose_row_matches_the_xla_choice_and_never_picks_a_zero_child():
     np.testing.assert_array_equal(got, want)
     has = x.sum(axis=1) > 0
     assert (x[np.arange(200), got][has] > 0).all() and got[0] == 0 and got[1] == 15
+
+
+def test_kernel_floor_grid_shapes_do_what_the_benchmark_says(monkeypatch):
+    # benchmarks/gpu/kernel_floor.py's "grid shapes" row, in interpret mode: the update-shaped kernel stores
+    # each draw's (weighted) TD error in its slot and its block's leaf sum in the block's mass, and the
+    # step lowers to exactly the two Triton calls the row is meant to time (checked here, not on the GPU).
+    from pathlib import Path
+
+    from jax import export
+    from jax.experimental.pallas import triton as plgpu
+
+    root = Path(__file__).resolve().parents[1] / "benchmarks"
+    monkeypatch.syspath_prepend(str(root))
+    monkeypatch.syspath_prepend(str(root / "gpu"))
+    import bench_replay as br
+    import kernel_floor as kf
+
+    key = jax.random.key(0)
+    storage = br.random_batch(key, br.transition_example((7, 7, 2), 6), 10_000)
+    pa0 = jax.random.uniform(key, (10_000,))
+    carry = (storage, jnp.int32(10_000), jnp.float32(0), (pa0, jnp.zeros((100,), jnp.float32)))
+    (_, _, acc, (pa, bm)), _ = jax.jit(kf.runner(64, 1, 3))(carry, jax.random.key(1))
+    changed = np.flatnonzero(np.asarray(pa) != np.asarray(pa0))
+    assert 0 < changed.size <= 64 and np.isfinite(float(acc))
+    blocks = np.unique(changed // 100)
+    np.testing.assert_allclose(
+        np.asarray(bm)[blocks], np.asarray(pa).reshape(100, 100)[blocks].sum(1), rtol=1e-5
+    )
+    assert (np.asarray(bm)[np.setdiff1d(np.arange(100), blocks)] == 0).all() or blocks.size == 100
+
+    opts = {"compiler_params": plgpu.CompilerParams(num_warps=1, num_stages=1)}
+    monkeypatch.setattr(kf, "pallas_options", lambda: opts)
+    checks = [export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")]
+    text = export.export(jax.jit(kf.runner(64, 1, 3)), platforms=["cuda"], disabled_checks=checks)(
+        carry, jax.random.key(1)
+    ).mlir_module()
+    assert text.count("xla.gpu.triton") == 2
