@@ -13,14 +13,16 @@ mkdir -p $OUT/f
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gpu.txt 2>&1
 # The floor: the uniform step plus one or two trivial kernels on its dependency chain (kernel_floor.py).
 STAGES=" ${STAGES:-floor replay train} "
+# A mode token such as grid+kernel: the gather mode before "+", SSPDQN_PALLAS_REFRESH after it (default
+# fused); n is the token with "_" for "+", for file names.
+refresh_for() { export SSPDQN_PALLAS_REFRESH=fused; [[ $1 == *+* ]] && export SSPDQN_PALLAS_REFRESH=${1#*+}; n=${1/+/_}; }
 if [[ $STAGES == *" floor "* ]]; then
 timeout 120 python benchmarks/gpu/kernel_floor.py --repeats 5 > $OUT/f/floor.log 2>&1; echo "floor rc=$?"
 cat $OUT/f/floor.log
 fi
 if [[ $STAGES == *" replay "* ]]; then
 for g in ${REPLAY_MODES:-grid lane}; do  # REPLAY_MODES: the gather modes to check and time
-  export SSPDQN_PALLAS_REFRESH=fused; [[ $g == *+* ]] && export SSPDQN_PALLAS_REFRESH=${g#*+}
-  n=${g/+/_}
+  refresh_for $g
   if [[ " ${CHECK_MODES-grid} " == *" $g "* ]]; then
     SSPDQN_PALLAS_GATHER=${g%+*} timeout 110 python benchmarks/gpu/check_kernels.py --quick > $OUT/f/check_$n.log 2>&1
     echo "check $g rc=$?"
@@ -35,8 +37,7 @@ fi
 # REPLAY_MODES design, each against a uniform-buffer DQN step (bench_train.py; stage "train").
 if [[ $STAGES == *" train "* ]]; then
   g=$(echo ${REPLAY_MODES:-grid lane} | cut -d" " -f1)
-  export SSPDQN_PALLAS_REFRESH=fused; [[ $g == *+* ]] && export SSPDQN_PALLAS_REFRESH=${g#*+}
-  n=${g/+/_}
+  refresh_for $g
   SSPDQN_PALLAS_GATHER=${g%+*} timeout 240 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 \
     --repeats 3 --ratio-agents 20 --xla --kernel --out $OUT/f/train_$n > $OUT/f/train_$n.log 2>&1; echo "train $g rc=$?"
   cat $OUT/f/train_$n/bench_train.md

@@ -68,7 +68,7 @@ def _sample_shape(idx_ref, bm_ref, pa_ref, out_ref, w_ref, *, nb, k):
     block = jnp.where(jnp.sum(tile) >= 0, idx_ref[j] % nb, 0)
     off, ok = _tile_offsets(k, k)
     leaves = jnp.where(ok, pa_ref[block * k * k + off], 0.0)
-    out_ref[j] = block * k * k + jnp.sum((leaves > 0.5).astype(jnp.int32))
+    out_ref[j] = block * k * k + jnp.minimum(jnp.sum((leaves > 0.5).astype(jnp.int32)), k * k - 1)
     w_ref[j] = jnp.sum(leaves)
 
 
@@ -103,7 +103,7 @@ def grid_update(idx, td, pa, bm, k):
 def runner(batch: int, iters: int, n_kernels: int, k: int = 10):
     """bench_replay.uniform_runner's step, plus `n_kernels` trivial kernels: one after the draw (fed by the
     indices, as the sample kernel), one after the TD errors (as the update kernel). n_kernels = 3: the grid
-    shapes instead (the carried vector then holds the leaves, and `count` their number)."""
+    shapes instead (the carried vector then holds the leaves and the block masses)."""
 
     def step(carry, key):
         storage, count, acc, vec = carry
@@ -148,10 +148,11 @@ def main() -> None:
     key = jax.random.key(0)
     example = br.transition_example((7, 7, 2), 6)
     storage = br.random_batch(key, example, a.capacity)
-    runs = {n: jax.jit(runner(a.batch, a.iters, n)) for n in (0, 1, 2, 3)}
+    k = 10  # blocks of k x k leaves (in 16 x 16 tiles), groups of k blocks: the library's fan-out at 10k
+    runs = {n: jax.jit(runner(a.batch, a.iters, n, k)) for n in (0, 1, 2, 3)}
     carry0 = (storage, jnp.int32(a.capacity), jnp.float32(0), jnp.zeros((a.batch,), jnp.float32))
-    nb = 100  # blocks of 10 x 10 leaves (in 16 x 16 tiles), as the library's default fan-out at 10k
-    leaves = (jax.random.uniform(key, (nb * 100,)), jnp.ones((nb,), jnp.float32))
+    nb = k * -(-a.capacity // k**3)
+    leaves = (jax.random.uniform(key, (nb * k * k,)), jnp.ones((nb,), jnp.float32))
     carries = {n: carry0 if n < 3 else (*carry0[:3], leaves) for n in runs}
     times = {n: [] for n in runs}
     for r in range(a.repeats + 1):  # round 0 compiles and warms up; rows interleaved round by round
