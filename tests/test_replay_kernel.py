@@ -415,3 +415,47 @@ def test_kernel_floor_grid_shapes_do_what_the_benchmark_says(monkeypatch):
         carry, jax.random.key(1)
     ).mlir_module()
     assert text.count("xla.gpu.triton") == 2
+
+
+def test_kernel_floor_one_kernel_shapes_do_what_the_benchmark_says(monkeypatch):
+    # kernel_floor.py's one-kernel rows, in interpret mode: the kernel applies the last batch's update
+    # (slots, block sums), draws the next batch inside the written slots, divides the weights by their
+    # maximum, and (B programs) arrives at two barriers per program; each step lowers to one Triton call.
+    from pathlib import Path
+
+    from jax import export
+    from jax.experimental.pallas import triton as plgpu
+
+    root = Path(__file__).resolve().parents[1] / "benchmarks"
+    monkeypatch.syspath_prepend(str(root))
+    monkeypatch.syspath_prepend(str(root / "gpu"))
+    import bench_replay as br
+    import kernel_floor as kf
+
+    key = jax.random.key(0)
+    storage = br.random_batch(key, br.transition_example((7, 7, 2), 6), 10_000)
+    pa0 = jax.random.uniform(key, (10_000,))
+    pidx = jax.random.randint(jax.random.key(2), (64,), 0, 10_000)
+    ptd = jnp.full((64,), 7.0)
+    for n, programs in ((4, "batch"), (5, "one")):
+        one = (pa0, jnp.zeros((100,), jnp.float32), jnp.zeros((2,), jnp.int32), pidx, ptd)
+        carry = (storage, jnp.int32(10_000), jnp.float32(0), one)
+        (_, _, acc, (pa, bm, ctr, idx, td)), _ = jax.jit(kf.runner(64, 1, n))(carry, jax.random.key(1))
+        pa, bm, idx = np.asarray(pa), np.asarray(bm), np.asarray(idx)
+        np.testing.assert_array_equal(np.flatnonzero(pa != np.asarray(pa0)), np.unique(np.asarray(pidx)))
+        assert (pa[np.asarray(pidx)] == 7.0).all()
+        blocks = np.unique(np.asarray(pidx) // 100)
+        np.testing.assert_allclose(bm[blocks], pa.reshape(100, 100)[blocks].sum(1), rtol=1e-5)
+        assert ((0 <= idx) & (idx < 10_000)).all() and np.isfinite(float(acc)), programs
+        assert int(ctr[0]) == (128 if programs == "batch" else 1) and int(ctr[1]) == 0
+        opts = {"compiler_params": plgpu.CompilerParams(num_warps=1, num_stages=1)}
+        monkeypatch.setattr(kf, "pallas_options", lambda warps=1: opts)
+        monkeypatch.setattr(jax, "default_backend", lambda: "gpu")  # the GPU kernel: spin loop included
+        checks = [export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")]
+        text = export.export(jax.jit(kf.runner(64, 1, n)), platforms=["cuda"], disabled_checks=checks)(
+            carry, jax.random.key(1)
+        ).mlir_module()
+        assert text.count("xla.gpu.triton") == 1, programs
+        monkeypatch.undo()
+        monkeypatch.syspath_prepend(str(root))
+        monkeypatch.syspath_prepend(str(root / "gpu"))

@@ -15,6 +15,16 @@ weights' batch maximum in XLA; an update kernel of B programs, each storing its 
 block's [k, k] leaves and storing their sum. What the library's kernels cost above this row is their
 arithmetic (threefry, quotas, prefix tiles); what this row costs above the uniform step is the design's.
 
+The last two rows are one kernel per step, the shape that session 10 named as the only one left: the update
+of the last batch and the draw of the next in one kernel (the step carries the last batch's indices and TD
+errors), the weights divided by the batch maximum inside it, so the step has the uniform step's XLA
+kernels plus this one. "one kernel, B programs": phase 1 as the update shape above, a grid-wide barrier
+(an atomic counter every program bumps and spins on: acquire-release at GPU scope, so the slot and block
+stores before it are seen by the loads after it; all B programs must be resident at once, which one warp
+each on an H100's 132 SMs allows, and the spin is bounded so a program that is not cannot hang the card),
+phase 2 as the sample shape, a second barrier, then each program divides its weight by the maximum. "one
+kernel, 1 program": the same rounds in one program of 4 warps, the batch in lanes, block barriers only.
+
   python benchmarks/gpu/kernel_floor.py [--capacity 10000] [--batch 64] [--iters 200] [--repeats 5]
 
 On a CPU the kernels run in interpret mode (a correctness check of the script, not a timing).
@@ -32,12 +42,13 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 from jax.experimental import pallas as pl
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import bench_replay as br  # noqa: E402
 
-from sspdqn_jax.replay_gpu import _tile_offsets  # noqa: E402
+from sspdqn_jax.replay_gpu import _pow2, _tile_offsets  # noqa: E402
 
 
 def _trivial(x_ref, acc_ref, out_ref):
@@ -45,13 +56,13 @@ def _trivial(x_ref, acc_ref, out_ref):
     out_ref[...] = acc_ref[...] + x_ref[...].astype(jnp.float32)
 
 
-def pallas_options() -> dict:
-    """pallas_call options: Triton with one warp on a GPU, interpret mode elsewhere."""
+def pallas_options(warps: int = 1) -> dict:
+    """pallas_call options: Triton with `warps` warps on a GPU, interpret mode elsewhere."""
     if jax.default_backend() != "gpu":
         return {"interpret": True}
     from jax.experimental.pallas import triton as plgpu
 
-    return {"compiler_params": plgpu.CompilerParams(num_warps=1, num_stages=1)}
+    return {"compiler_params": plgpu.CompilerParams(num_warps=warps, num_stages=1)}
 
 
 def trivial_call(x, acc, name):
@@ -100,15 +111,128 @@ def grid_update(idx, td, pa, bm, k):
     return update(idx, td, pa, bm)
 
 
+# ---------------------------------------------------------------- one kernel per step
+
+# Spins before a barrier gives up (counted in ctr[1]); far above the ~100 an all-resident grid needs.
+SPIN_LIMIT = 1 << 16
+
+
+def _grid_barrier(ctr_ref, n, limit):
+    """No program of the n goes on until all n have arrived: each bumps ctr[0] (acquire-release, GPU scope)
+    and spins until it reaches the next multiple of n (the counter is carried from step to step, so it
+    needs no reset). A spin that hits `limit` gives up and counts itself in ctr[1]. limit 0 (interpret
+    mode, where the programs run one after another and the interpreter cannot discharge a loop over
+    atomics): arrive only."""
+    from jax.experimental.pallas import triton as plgpu
+
+    zero = jnp.int32(0)
+    old = plgpu.atomic_add(ctr_ref, zero, jnp.int32(1))
+    if not limit:
+        return
+    target = (old // n + 1) * n
+
+    def cond(c):
+        return (c[0] < target) & (c[1] < limit)
+
+    def body(c):
+        return plgpu.atomic_add(ctr_ref, zero, zero), c[1] + 1
+
+    seen, _ = lax.while_loop(cond, body, (old + 1, zero))
+    plgpu.atomic_add(ctr_ref, jnp.int32(1), (seen < target).astype(jnp.int32))
+
+
+def _one_kernel_shape(pidx_ref, ptd_ref, ridx_ref, pa_in, bm_in, ctr_in, pa_ref, bm_ref, ctr_ref, idx_ref,
+                      raw_ref, w_ref, *, nb, k, limit):  # fmt: skip
+    del pa_in, bm_in, ctr_in  # aliased to the outputs
+    j, n, bs = pl.program_id(0), pl.num_programs(0), k * k
+    # Phase 1, the last batch's update: this draw's slot, then its block's sum.
+    i = pidx_ref[j]
+    pa_ref[i] = ptd_ref[j]
+    off, ok = _tile_offsets(k, k)
+    bm_ref[i // bs] = jnp.sum(jnp.where(ok, pa_ref[(i // bs) * bs + off], 0.0))
+    _grid_barrier(ctr_ref, n, limit)
+    # Phase 2, the next draw: the block masses, then a block's leaves (two dependent rounds).
+    off, ok = _tile_offsets(nb // k, k)
+    block = jnp.where(jnp.sum(jnp.where(ok, bm_ref[off], 0.0)) >= 0, ridx_ref[j] % nb, 0)
+    off, ok = _tile_offsets(k, k)
+    leaves = jnp.where(ok, pa_ref[block * bs + off], 0.0)
+    idx_ref[j] = block * bs + jnp.minimum(jnp.sum((leaves > 0.5).astype(jnp.int32)), bs - 1)
+    raw_ref[j] = jnp.sum(leaves)
+    _grid_barrier(ctr_ref, n, limit)
+    # The weights over the batch maximum, in the kernel.
+    lanes = jnp.arange(raw_ref.shape[0], dtype=jnp.int32)
+    all_raw = raw_ref[lanes]
+    if not limit:  # interpret mode, no real barrier: only the programs before this one have written theirs
+        all_raw = jnp.where(lanes <= j, all_raw, 0.0)
+    w_ref[j] = raw_ref[j] / jnp.maximum(jnp.max(all_raw), 1e-30)
+
+
+def _one_program_shape(pidx_ref, ptd_ref, ridx_ref, pa_in, bm_in, ctr_in, pa_ref, bm_ref, ctr_ref, idx_ref,
+                       raw_ref, w_ref, *, nb, k, interpret):  # fmt: skip
+    from jax.experimental.pallas import triton as plgpu
+
+    del pa_in, bm_in, ctr_in
+    bs, kp = k * k, _pow2(k * k)
+    i = pidx_ref[...]
+    plgpu.store(pa_ref.at[i], ptd_ref[...])
+    if not interpret:
+        plgpu.debug_barrier()  # the slots are written before their blocks are summed
+    c = jnp.arange(kp, dtype=jnp.int32)[None, :]
+    ok = c < bs
+    block = i // bs
+    sums = jnp.sum(jnp.where(ok, pa_ref[block[:, None] * bs + jnp.where(ok, c, 0)], 0.0), axis=1)
+    plgpu.store(bm_ref.at[block], sums)
+    if not interpret:
+        plgpu.debug_barrier()
+    off, okt = _tile_offsets(nb // k, k)
+    nxt = jnp.where(jnp.sum(jnp.where(okt, bm_ref[off], 0.0)) >= 0, ridx_ref[...] % nb, 0)
+    leaves = jnp.where(ok, pa_ref[nxt[:, None] * bs + jnp.where(ok, c, 0)], 0.0)
+    idx_ref[...] = nxt * bs + jnp.minimum(jnp.sum((leaves > 0.5).astype(jnp.int32), axis=1), bs - 1)
+    raw = jnp.sum(leaves, axis=1)
+    raw_ref[...] = raw
+    w_ref[...] = raw / jnp.maximum(jnp.max(raw), 1e-30)
+    ctr_ref[0] = ctr_ref[0] + 1
+
+
+def one_kernel(pidx, ptd, ridx, pa, bm, ctr, k, programs: str):
+    """(indices, weights, pa, bm, ctr) by the one-kernel shape: `programs` "batch" (B programs, grid-wide
+    barriers) or "one" (a single program of 4 warps)."""
+    b, nb = ridx.shape[0], bm.shape[0]
+    out = (jax.ShapeDtypeStruct(pa.shape, pa.dtype), jax.ShapeDtypeStruct(bm.shape, bm.dtype),
+           jax.ShapeDtypeStruct(ctr.shape, ctr.dtype), jax.ShapeDtypeStruct((b,), jnp.int32),
+           jax.ShapeDtypeStruct((b,), jnp.float32), jax.ShapeDtypeStruct((b,), jnp.float32))  # fmt: skip
+    interpret = jax.default_backend() != "gpu"
+    if programs == "batch":
+        kernel = functools.partial(_one_kernel_shape, nb=nb, k=k, limit=0 if interpret else SPIN_LIMIT)
+        grid, opts = (b,), pallas_options()
+    else:
+        kernel = functools.partial(_one_program_shape, nb=nb, k=k, interpret=interpret)
+        grid, opts = (1,), pallas_options(4)
+    call = pl.pallas_call(kernel, out_shape=out, grid=grid, input_output_aliases={3: 0, 4: 1, 5: 2},
+                          name=f"floor_one_kernel_{programs}", **opts)  # fmt: skip
+    pa, bm, ctr, idx, _, w = call(pidx, ptd, ridx, pa, bm, ctr)
+    return idx, w, pa, bm, ctr
+
+
 def runner(batch: int, iters: int, n_kernels: int, k: int = 10):
     """bench_replay.uniform_runner's step, plus `n_kernels` trivial kernels: one after the draw (fed by the
     indices, as the sample kernel), one after the TD errors (as the update kernel). n_kernels = 3: the grid
-    shapes instead (the carried vector then holds the leaves and the block masses)."""
+    shapes instead (the carried vector then holds the leaves and the block masses); 4 and 5: one kernel
+    per step with B programs or one (the carried vector: leaves, block masses, barrier counter, the last
+    batch's indices and TD errors)."""
 
     def step(carry, key):
         storage, count, acc, vec = carry
         k1, k2 = jax.random.split(key)
         idx = jax.random.randint(k1, (batch,), 0, count)
+        if n_kernels in (4, 5):
+            pa, bm, ctr, pidx, ptd = vec
+            idx, w, pa, bm, ctr = one_kernel(
+                pidx, ptd, idx, pa, bm, ctr, k, "batch" if n_kernels == 4 else "one"
+            )
+            tr = jax.tree.map(lambda x: x[jnp.minimum(idx, count - 1)], storage)
+            td = br.fake_td(k2, tr, batch) * w
+            return (storage, count, acc + br.checksum(tr) + jnp.sum(td), (pa, bm, ctr, idx, td)), None
         if n_kernels == 3:
             pa, bm = vec
             idx, w = grid_sample(idx, pa, bm, k)
@@ -149,16 +273,17 @@ def main() -> None:
     example = br.transition_example((7, 7, 2), 6)
     storage = br.random_batch(key, example, a.capacity)
     k = 10  # blocks of k x k leaves (in 16 x 16 tiles), groups of k blocks: the library's fan-out at 10k
-    runs = {n: jax.jit(runner(a.batch, a.iters, n, k)) for n in (0, 1, 2, 3)}
+    runs = {n: jax.jit(runner(a.batch, a.iters, n, k)) for n in (0, 1, 2, 3, 4, 5)}
     carry0 = (storage, jnp.int32(a.capacity), jnp.float32(0), jnp.zeros((a.batch,), jnp.float32))
     nb = k * -(-a.capacity // k**3)
     leaves = (jax.random.uniform(key, (nb * k * k,)), jnp.ones((nb,), jnp.float32))
-    carries = {n: carry0 if n < 3 else (*carry0[:3], leaves) for n in runs}
-    times = {n: [] for n in runs}
+    one = (*leaves, jnp.zeros((2,), jnp.int32), jnp.zeros((a.batch,), jnp.int32), jnp.zeros((a.batch,)))
+    carries = {n: carry0 if n < 3 else (*carry0[:3], leaves if n == 3 else one) for n in runs}
+    times, last = {n: [] for n in runs}, {}
     for r in range(a.repeats + 1):  # round 0 compiles and warms up; rows interleaved round by round
         for n, run in runs.items():
             t0 = time.perf_counter()
-            jax.block_until_ready(run(carries[n], jax.random.fold_in(key, r)))
+            last[n] = jax.block_until_ready(run(carries[n], jax.random.fold_in(key, r)))
             if r:
                 times[n].append((time.perf_counter() - t0) / a.iters * 1e6)
     med = {n: sorted(t)[len(t) // 2] for n, t in times.items()}
@@ -167,9 +292,14 @@ def main() -> None:
     print("| step | wall us/iter (median) | min | / uniform |")
     print("|---|---:|---:|---:|")
     names = {0: "uniform buffer", 1: "+ 1 trivial kernel", 2: "+ 2 trivial kernels",
-             3: "+ grid shapes (2-round sample, max, 1-round update)"}  # fmt: skip
+             3: "+ grid shapes (2-round sample, max, 1-round update)",
+             4: "+ one kernel, B programs (update, barrier, 2-round sample, barrier, max)",
+             5: "+ one kernel, 1 program of 4 warps (same rounds)"}  # fmt: skip
     for n in runs:
         print(f"| {names[n]} | {med[n]:.1f} | {min(times[n]):.1f} | {med[n] / med[0]:.2f}x |")
+    # The barrier counter after the last call: ctr[1] counts spins that gave up (0: every barrier held).
+    ctr = last[4][0][3][2]
+    print(f"one kernel, B programs: {int(ctr[0])} barrier arrivals, {int(ctr[1])} spins gave up")
 
 
 if __name__ == "__main__":
