@@ -380,14 +380,9 @@ def test_grid_choose_row_matches_the_xla_choice_and_never_picks_a_zero_child():
     assert (x[np.arange(200), got][has] > 0).all() and got[0] == 0 and got[1] == 15
 
 
-def test_kernel_floor_grid_shapes_do_what_the_benchmark_says(monkeypatch):
-    # benchmarks/gpu/kernel_floor.py's "grid shapes" row, in interpret mode: the update-shaped kernel stores
-    # each draw's (weighted) TD error in its slot and its block's leaf sum in the block's mass, and the
-    # step lowers to exactly the two Triton calls the row is meant to time (checked here, not on the GPU).
+def _floor_modules(monkeypatch):
+    """benchmarks/bench_replay.py and benchmarks/gpu/kernel_floor.py, imported."""
     from pathlib import Path
-
-    from jax import export
-    from jax.experimental.pallas import triton as plgpu
 
     root = Path(__file__).resolve().parents[1] / "benchmarks"
     monkeypatch.syspath_prepend(str(root))
@@ -395,9 +390,36 @@ def test_kernel_floor_grid_shapes_do_what_the_benchmark_says(monkeypatch):
     import bench_replay as br
     import kernel_floor as kf
 
+    return br, kf
+
+
+def _triton_calls(kf, monkeypatch, row, carry) -> int:
+    """How many Triton calls kernel_floor's step of `row` lowers to for cuda (the GPU kernels, spin loops
+    included; checked here, not on the GPU)."""
+    from jax import export
+
+    monkeypatch.setattr(kf, "on_gpu", lambda: True)
+    checks = [export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")]
+    text = export.export(jax.jit(kf.runner(64, 1, row)), platforms=["cuda"], disabled_checks=checks)(
+        carry, jax.random.key(1)
+    ).mlir_module()
+    monkeypatch.setattr(kf, "on_gpu", lambda: False)
+    return text.count("xla.gpu.triton")
+
+
+def _floor_storage(br):
     key = jax.random.key(0)
-    storage = br.random_batch(key, br.transition_example((7, 7, 2), 6), 10_000)
-    pa0 = jax.random.uniform(key, (10_000,))
+    return br.random_batch(key, br.transition_example((7, 7, 2), 6), 10_000), jax.random.uniform(
+        key, (10_000,)
+    )
+
+
+def test_kernel_floor_grid_shapes_do_what_the_benchmark_says(monkeypatch):
+    # benchmarks/gpu/kernel_floor.py's "grid shapes" row, in interpret mode: the update-shaped kernel stores
+    # each draw's (weighted) TD error in its slot and its block's leaf sum in the block's mass, and the
+    # step lowers to exactly the two Triton calls the row is meant to time.
+    br, kf = _floor_modules(monkeypatch)
+    storage, pa0 = _floor_storage(br)
     carry = (storage, jnp.int32(10_000), jnp.float32(0), (pa0, jnp.zeros((100,), jnp.float32)))
     (_, _, acc, (pa, bm)), _ = jax.jit(kf.runner(64, 1, 3))(carry, jax.random.key(1))
     changed = np.flatnonzero(np.asarray(pa) != np.asarray(pa0))
@@ -407,55 +429,25 @@ def test_kernel_floor_grid_shapes_do_what_the_benchmark_says(monkeypatch):
         np.asarray(bm)[blocks], np.asarray(pa).reshape(100, 100)[blocks].sum(1), rtol=1e-5
     )
     assert (np.asarray(bm)[np.setdiff1d(np.arange(100), blocks)] == 0).all() or blocks.size == 100
-
-    opts = {"compiler_params": plgpu.CompilerParams(num_warps=1, num_stages=1)}
-    monkeypatch.setattr(kf, "pallas_options", lambda: opts)
-    checks = [export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")]
-    text = export.export(jax.jit(kf.runner(64, 1, 3)), platforms=["cuda"], disabled_checks=checks)(
-        carry, jax.random.key(1)
-    ).mlir_module()
-    assert text.count("xla.gpu.triton") == 2
+    assert _triton_calls(kf, monkeypatch, 3, carry) == 2
 
 
 def test_kernel_floor_one_kernel_shapes_do_what_the_benchmark_says(monkeypatch):
     # kernel_floor.py's one-kernel rows, in interpret mode: the kernel applies the last batch's update
-    # (slots, block sums), draws the next batch inside the written slots, divides the weights by their
-    # maximum, and (B programs) arrives at two barriers per program; each step lowers to one Triton call.
-    from pathlib import Path
-
-    from jax import export
-    from jax.experimental.pallas import triton as plgpu
-
-    root = Path(__file__).resolve().parents[1] / "benchmarks"
-    monkeypatch.syspath_prepend(str(root))
-    monkeypatch.syspath_prepend(str(root / "gpu"))
-    import bench_replay as br
-    import kernel_floor as kf
-
-    key = jax.random.key(0)
-    storage = br.random_batch(key, br.transition_example((7, 7, 2), 6), 10_000)
-    pa0 = jax.random.uniform(key, (10_000,))
+    # (slots, block sums), draws the next batch inside the buffer, divides the weights by their maximum,
+    # and (B programs) arrives at two barriers per program; each step lowers to one Triton call.
+    br, kf = _floor_modules(monkeypatch)
+    storage, pa0 = _floor_storage(br)
     pidx = jax.random.randint(jax.random.key(2), (64,), 0, 10_000)
-    ptd = jnp.full((64,), 7.0)
-    for n, programs in ((4, "batch"), (5, "one")):
-        one = (pa0, jnp.zeros((100,), jnp.float32), jnp.zeros((2,), jnp.int32), pidx, ptd)
-        carry = (storage, jnp.int32(10_000), jnp.float32(0), one)
-        (_, _, acc, (pa, bm, ctr, idx, td)), _ = jax.jit(kf.runner(64, 1, n))(carry, jax.random.key(1))
+    one = (pa0, jnp.zeros((100,), jnp.float32), jnp.zeros((2,), jnp.int32), pidx, jnp.full((64,), 7.0))
+    carry = (storage, jnp.int32(10_000), jnp.float32(0), one)
+    for row, arrivals in ((4, 128), (5, 1)):
+        (_, _, acc, (pa, bm, ctr, idx, _)), _ = jax.jit(kf.runner(64, 1, row))(carry, jax.random.key(1))
         pa, bm, idx = np.asarray(pa), np.asarray(bm), np.asarray(idx)
         np.testing.assert_array_equal(np.flatnonzero(pa != np.asarray(pa0)), np.unique(np.asarray(pidx)))
         assert (pa[np.asarray(pidx)] == 7.0).all()
         blocks = np.unique(np.asarray(pidx) // 100)
         np.testing.assert_allclose(bm[blocks], pa.reshape(100, 100)[blocks].sum(1), rtol=1e-5)
-        assert ((0 <= idx) & (idx < 10_000)).all() and np.isfinite(float(acc)), programs
-        assert int(ctr[0]) == (128 if programs == "batch" else 1) and int(ctr[1]) == 0
-        opts = {"compiler_params": plgpu.CompilerParams(num_warps=1, num_stages=1)}
-        monkeypatch.setattr(kf, "pallas_options", lambda warps=1: opts)
-        monkeypatch.setattr(jax, "default_backend", lambda: "gpu")  # the GPU kernel: spin loop included
-        checks = [export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")]
-        text = export.export(jax.jit(kf.runner(64, 1, n)), platforms=["cuda"], disabled_checks=checks)(
-            carry, jax.random.key(1)
-        ).mlir_module()
-        assert text.count("xla.gpu.triton") == 1, programs
-        monkeypatch.undo()
-        monkeypatch.syspath_prepend(str(root))
-        monkeypatch.syspath_prepend(str(root / "gpu"))
+        assert ((0 <= idx) & (idx < 10_000)).all() and np.isfinite(float(acc)), row
+        assert int(ctr[0]) == arrivals and int(ctr[1]) == 0, row
+        assert _triton_calls(kf, monkeypatch, row, carry) == 1, row

@@ -56,9 +56,14 @@ def _trivial(x_ref, acc_ref, out_ref):
     out_ref[...] = acc_ref[...] + x_ref[...].astype(jnp.float32)
 
 
+def on_gpu() -> bool:
+    """Whether the kernels are Triton (else interpret mode); the tests set it to lower them for cuda."""
+    return jax.default_backend() == "gpu"
+
+
 def pallas_options(warps: int = 1) -> dict:
     """pallas_call options: Triton with `warps` warps on a GPU, interpret mode elsewhere."""
-    if jax.default_backend() != "gpu":
+    if not on_gpu():
         return {"interpret": True}
     from jax.experimental.pallas import triton as plgpu
 
@@ -201,7 +206,7 @@ def one_kernel(pidx, ptd, ridx, pa, bm, ctr, k, programs: str):
     out = (jax.ShapeDtypeStruct(pa.shape, pa.dtype), jax.ShapeDtypeStruct(bm.shape, bm.dtype),
            jax.ShapeDtypeStruct(ctr.shape, ctr.dtype), jax.ShapeDtypeStruct((b,), jnp.int32),
            jax.ShapeDtypeStruct((b,), jnp.float32), jax.ShapeDtypeStruct((b,), jnp.float32))  # fmt: skip
-    interpret = jax.default_backend() != "gpu"
+    interpret = not on_gpu()
     if programs == "batch":
         kernel = functools.partial(_one_kernel_shape, nb=nb, k=k, limit=0 if interpret else SPIN_LIMIT)
         grid, opts = (b,), pallas_options()
