@@ -11,7 +11,8 @@ set -uo pipefail
 export PYTHONUNBUFFERED=1
 mkdir -p $OUT/f
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gpu.txt 2>&1
-# The floor: the uniform step plus one or two trivial kernels on its dependency chain (kernel_floor.py).
+# The floor (kernel_floor.py): the uniform step plus one or two trivial kernels on its dependency chain,
+# kernels of the grid design's shape, and one kernel per step (B programs with grid barriers, or one).
 STAGES=" ${STAGES:-floor replay train} "
 # A mode token such as grid+kernel: the gather mode before "+", SSPDQN_PALLAS_REFRESH after it (default
 # fused); n is the token with "_" for "+", for file names.
