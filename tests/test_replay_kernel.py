@@ -408,10 +408,10 @@ def _triton_calls(kf, monkeypatch, row, carry) -> int:
 
 
 def _floor_storage(br):
+    """The floor script's transitions at 10k slots, and leaves of p^alpha for its kernels to update."""
     key = jax.random.key(0)
-    return br.random_batch(key, br.transition_example((7, 7, 2), 6), 10_000), jax.random.uniform(
-        key, (10_000,)
-    )
+    storage = br.random_batch(key, br.transition_example((7, 7, 2), 6), 10_000)
+    return storage, jax.random.uniform(key, (10_000,))
 
 
 def test_kernel_floor_grid_shapes_do_what_the_benchmark_says(monkeypatch):

@@ -75,28 +75,34 @@ def trivial_call(x, acc, name):
     return pl.pallas_call(_trivial, out_shape=out, name=name, **pallas_options())(x, acc)
 
 
-def _sample_shape(idx_ref, bm_ref, pa_ref, out_ref, w_ref, *, nb, k):
+def _draw(j, ridx_ref, bm_ref, pa_ref, out_ref, w_ref, nb, k):
     # Round 1: this draw's random index and a [groups, k] tile of block masses; round 2: the [k, k] leaves
-    # of a block chosen from both.
-    j = pl.program_id(0)
+    # of a block chosen from both. Stores the slot and the raw weight (the leaves' sum).
     off, ok = _tile_offsets(nb // k, k)
     tile = jnp.where(ok, bm_ref[off], 0.0)
-    block = jnp.where(jnp.sum(tile) >= 0, idx_ref[j] % nb, 0)
+    block = jnp.where(jnp.sum(tile) >= 0, ridx_ref[j] % nb, 0)
     off, ok = _tile_offsets(k, k)
     leaves = jnp.where(ok, pa_ref[block * k * k + off], 0.0)
     out_ref[j] = block * k * k + jnp.minimum(jnp.sum((leaves > 0.5).astype(jnp.int32)), k * k - 1)
     w_ref[j] = jnp.sum(leaves)
 
 
-def _update_shape(idx_ref, td_ref, pa_in, bm_in, pa_ref, bm_ref, *, k):
-    # Store this draw's slot, then its block's [k, k] leaves summed into the block's mass.
-    del pa_in, bm_in  # aliased to the outputs
-    j = pl.program_id(0)
+def _write(j, idx_ref, td_ref, pa_ref, bm_ref, k):
+    # Store draw j's slot, then its block's [k, k] leaves summed into the block's mass.
     i = idx_ref[j]
     pa_ref[i] = td_ref[j]
     block = i // (k * k)
     off, ok = _tile_offsets(k, k)
     bm_ref[block] = jnp.sum(jnp.where(ok, pa_ref[block * k * k + off], 0.0))
+
+
+def _sample_shape(idx_ref, bm_ref, pa_ref, out_ref, w_ref, *, nb, k):
+    _draw(pl.program_id(0), idx_ref, bm_ref, pa_ref, out_ref, w_ref, nb, k)
+
+
+def _update_shape(idx_ref, td_ref, pa_in, bm_in, pa_ref, bm_ref, *, k):
+    del pa_in, bm_in  # aliased to the outputs
+    _write(pl.program_id(0), idx_ref, td_ref, pa_ref, bm_ref, k)
 
 
 def grid_sample(idx, pa, bm, k):
@@ -118,7 +124,7 @@ def grid_update(idx, td, pa, bm, k):
 
 # ---------------------------------------------------------------- one kernel per step
 
-# Spins before a barrier gives up (counted in ctr[1]); far above the ~100 an all-resident grid needs.
+# Spins before a barrier gives up (counted in ctr[1]): far more than programs that are all resident wait.
 SPIN_LIMIT = 1 << 16
 
 
@@ -149,20 +155,10 @@ def _grid_barrier(ctr_ref, n, limit):
 def _one_kernel_shape(pidx_ref, ptd_ref, ridx_ref, pa_in, bm_in, ctr_in, pa_ref, bm_ref, ctr_ref, idx_ref,
                       raw_ref, w_ref, *, nb, k, limit):  # fmt: skip
     del pa_in, bm_in, ctr_in  # aliased to the outputs
-    j, n, bs = pl.program_id(0), pl.num_programs(0), k * k
-    # Phase 1, the last batch's update: this draw's slot, then its block's sum.
-    i = pidx_ref[j]
-    pa_ref[i] = ptd_ref[j]
-    off, ok = _tile_offsets(k, k)
-    bm_ref[i // bs] = jnp.sum(jnp.where(ok, pa_ref[(i // bs) * bs + off], 0.0))
+    j, n = pl.program_id(0), pl.num_programs(0)
+    _write(j, pidx_ref, ptd_ref, pa_ref, bm_ref, k)  # phase 1: the last batch's update
     _grid_barrier(ctr_ref, n, limit)
-    # Phase 2, the next draw: the block masses, then a block's leaves (two dependent rounds).
-    off, ok = _tile_offsets(nb // k, k)
-    block = jnp.where(jnp.sum(jnp.where(ok, bm_ref[off], 0.0)) >= 0, ridx_ref[j] % nb, 0)
-    off, ok = _tile_offsets(k, k)
-    leaves = jnp.where(ok, pa_ref[block * bs + off], 0.0)
-    idx_ref[j] = block * bs + jnp.minimum(jnp.sum((leaves > 0.5).astype(jnp.int32)), bs - 1)
-    raw_ref[j] = jnp.sum(leaves)
+    _draw(j, ridx_ref, bm_ref, pa_ref, idx_ref, raw_ref, nb, k)  # phase 2: the next draw
     _grid_barrier(ctr_ref, n, limit)
     # The weights over the batch maximum, in the kernel.
     lanes = jnp.arange(raw_ref.shape[0], dtype=jnp.int32)
@@ -184,14 +180,15 @@ def _one_program_shape(pidx_ref, ptd_ref, ridx_ref, pa_in, bm_in, ctr_in, pa_ref
         plgpu.debug_barrier()  # the slots are written before their blocks are summed
     c = jnp.arange(kp, dtype=jnp.int32)[None, :]
     ok = c < bs
+    c = jnp.where(ok, c, 0)  # [1, k'] leaf offsets, the padding lanes at 0
     block = i // bs
-    sums = jnp.sum(jnp.where(ok, pa_ref[block[:, None] * bs + jnp.where(ok, c, 0)], 0.0), axis=1)
+    sums = jnp.sum(jnp.where(ok, pa_ref[block[:, None] * bs + c], 0.0), axis=1)
     plgpu.store(bm_ref.at[block], sums)
     if not interpret:
         plgpu.debug_barrier()
     off, okt = _tile_offsets(nb // k, k)
     nxt = jnp.where(jnp.sum(jnp.where(okt, bm_ref[off], 0.0)) >= 0, ridx_ref[...] % nb, 0)
-    leaves = jnp.where(ok, pa_ref[nxt[:, None] * bs + jnp.where(ok, c, 0)], 0.0)
+    leaves = jnp.where(ok, pa_ref[nxt[:, None] * bs + c], 0.0)
     idx_ref[...] = nxt * bs + jnp.minimum(jnp.sum((leaves > 0.5).astype(jnp.int32), axis=1), bs - 1)
     raw = jnp.sum(leaves, axis=1)
     raw_ref[...] = raw
