@@ -216,6 +216,146 @@ def one_kernel(pidx, ptd, ridx, pa, bm, ctr, k, programs: str):
     return idx, w, pa, bm, ctr
 
 
+# ---------------------------------------------------------------- one lean kernel per step, with its work
+
+# The lean kernel's parameters, f32[16]: ratio mode, three fixed ratios, rho_min, IS mode, beta (as
+# replay_gpu._sample_scalars orders them), then alpha, epsilon, tau_H, tau_L (ss_per's values).
+LEAN_PARAMS = (2.0, 0.6, 0.3, 0.1, 0.02, 1.0, 0.4, 0.6, 0.01, 0.6, 0.2) + (0.0,) * 5
+
+
+def _lean_kernel(key_ref, prm_ref, cnt_ref, pidx_ref, ptd_ref, pa_in, bm_in, sc_in, tc_in, ctr_in, pa_ref,
+                 bm_ref, sc_ref, tc_ref, ctr_ref, idx_ref, tier_ref, raw_ref, w_ref, *, nb, k, limit):  # fmt: skip
+    """One kernel per step doing the replay step's work with a lean descent: the last batch's update (the
+    slot's p^alpha into its new tier, the last of duplicate draws writing; tier counts by atomics; the
+    batch's per-tier mean |delta| and the maximum priority), a barrier, each program's block sums, a barrier,
+    one draw (quotas and tier as the library, then two levels instead of four: the tier's block masses as
+    one vector and a cumsum, the block's leaves and a cumsum), raw weight, a barrier, the normalisation.
+    Its draws are exact samples of the same distribution, but not the library's (which descends four
+    levels): a measure of what one kernel with this work costs, not a drop-in kernel."""
+    del pa_in, bm_in, sc_in, tc_in, ctr_in  # aliased to the outputs
+    from jax.experimental.pallas import triton as plgpu
+
+    from sspdqn_jax import replay_gpu as rg
+    from sspdqn_jax import threefry
+
+    j, batch = pl.program_id(0), pidx_ref.shape[0]
+    bs, kp, nbp = k * k, _pow2(k * k), _pow2(nb)
+    prm = [prm_ref[r] for r in range(7)]
+    alpha, eps, tau_h, tau_l = (prm_ref[r] for r in range(7, 11))
+    lanes = jnp.arange(batch, dtype=jnp.int32)
+    i32 = rg._I
+
+    def tier_of(d):
+        return jnp.where(d > tau_h, i32[0], jnp.where(d < tau_l, i32[2], i32[1]))
+
+    # Phase 1: the last batch's update.
+    all_idx, all_td = pidx_ref[...], jnp.abs(ptd_ref[...])
+    i, d = pidx_ref[j], jnp.abs(ptd_ref[j])
+    old = [pa_ref[t * nb * bs + i] for t in range(rg._NT)]
+    valid = (old[0] > 0) | (old[1] > 0) | (old[2] > 0)
+    cur = jnp.where(old[0] > 0, i32[0], jnp.where(old[1] > 0, i32[1], i32[2]))
+    new = tier_of(d)
+    write = valid & (jnp.sum(jnp.where((all_idx == i) & (lanes > j), 1, 0)) == 0)
+    pw = jnp.exp(alpha * jnp.log(d + eps))
+
+    @pl.when(write)
+    def _():
+        for t in range(rg._NT):
+            pa_ref[t * nb * bs + i] = jnp.where(new == t, pw, 0.0)
+
+    @pl.when(write & (cur != new))
+    def _():
+        plgpu.atomic_add(tc_ref, cur, jnp.int32(-1))
+        plgpu.atomic_add(tc_ref, new, jnp.int32(1))
+
+    @pl.when(j == 0)
+    def _():  # eq. (2)'s input (a tier absent from the batch keeps its last mean) and the max priority
+        tiers = tier_of(all_td)
+        for t in range(rg._NT):
+            m = tiers == t
+            n_t = jnp.sum(m.astype(jnp.float32))
+            mean = jnp.sum(jnp.where(m, all_td, 0.0)) / jnp.maximum(n_t, 1.0)
+            sc_ref[1 + t] = jnp.where(n_t > 0, mean, sc_ref[1 + t])
+        sc_ref[0] = jnp.maximum(sc_ref[0], jnp.max(all_td) + eps)
+
+    _grid_barrier(ctr_ref, batch, limit)
+    # Phase 2: this draw's block sums, all tiers, from the leaves.
+    lf = jnp.arange(kp, dtype=jnp.int32)
+    lf_ok, block = lf < bs, i // bs
+    lf = jnp.where(lf_ok, lf, 0)
+    for t in range(rg._NT):
+        bm_ref[t * nb + block] = jnp.sum(jnp.where(lf_ok, pa_ref[(t * nb + block) * bs + lf], 0.0))
+    _grid_barrier(ctr_ref, batch, limit)
+
+    # Phase 3: the next draw.
+    rows4 = jnp.arange(4, dtype=jnp.int32)[:, None]
+    col = jnp.arange(nbp, dtype=jnp.int32)[None, :]
+    okb = (rows4 < rg._NT) & (col < nb)
+    tile = jnp.where(okb, bm_ref[jnp.where(okb, rows4 * nb + col, 0)], 0.0)  # [4, nb'] block masses
+    mass = [jnp.sum(jnp.where(rows4 == t, tile, 0.0)) for t in range(rg._NT)]
+    sizes = [tc_ref[t] for t in range(rg._NT)]
+    mean_td = [sc_ref[1 + t] for t in range(rg._NT)]
+    total, q = rg._ratios_quotas(mass, sizes, mean_td, prm, batch)
+    u4 = threefry.uniform(
+        key_ref[0], key_ref[1], j.astype(jnp.uint32) + jnp.uint32(batch) * jnp.arange(4, dtype=jnp.uint32)
+    )
+    u = [rg._at(u4, r) for r in range(3)]
+    flat = prm[0] == rg._FLAT
+    strat = (j >= q[0]).astype(jnp.int32) + (j >= q[0] + q[1]).astype(jnp.int32)
+    tier = jnp.where(flat, rg._choose(mass, u[0]), strat)
+
+    def pick(x, v):  # inverse CDF over a zero-padded row by a cumsum, clamped to the last child with mass
+        c = jnp.cumsum(x)
+        tot = jnp.max(c)
+        return jnp.minimum(jnp.sum((c <= v * tot).astype(jnp.int32)), jnp.sum((c < tot).astype(jnp.int32)))
+
+    blk = pick(jnp.sum(jnp.where(rows4 == tier, tile, 0.0), axis=0), u[1])
+    leaves = jnp.where(lf_ok, pa_ref[(tier * nb + blk) * bs + lf], 0.0)
+    pos = pick(leaves, u[2])
+    pa_i = rg._at(leaves, pos)
+    count = cnt_ref[0].astype(jnp.float32)
+    raw = rg._raw_weight(pa_i, tier, flat, count, sizes, mass, total, q, prm[5], prm[6], batch)
+    idx_ref[j] = blk * bs + pos
+    tier_ref[j] = tier
+    raw_ref[j] = raw
+    _grid_barrier(ctr_ref, batch, limit)
+    all_raw = raw_ref[lanes]
+    if not limit:  # interpret mode: only the programs before this one have written theirs
+        all_raw = jnp.where(lanes <= j, all_raw, 0.0)
+    w = raw / jnp.maximum(jnp.max(all_raw), rg._TINY)
+    w_ref[j] = jnp.where(prm[5] == rg._IS_OFF, 1.0, w) * (raw > 0).astype(jnp.float32)
+
+
+def lean_step(key_data, prm, cnt, pidx, ptd, pa, bm, sc, tc, ctr, k):
+    """(indices, tiers, weights, pa, bm, sc, tc, ctr) by _lean_kernel: pa f32[3 * nb * k * k] leaves (tier,
+    block, slot), bm f32[3 * nb] block masses, sc f32[4] (max priority, three mean |delta|), tc i32[3]
+    tier sizes, ctr i32[2] the barrier counter."""
+    b, nb = pidx.shape[0], bm.shape[0] // 3
+    interpret = not on_gpu()
+    kernel = functools.partial(_lean_kernel, nb=nb, k=k, limit=0 if interpret else SPIN_LIMIT)
+    out = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (pa, bm, sc, tc, ctr)) + (
+        jax.ShapeDtypeStruct((b,), jnp.int32), jax.ShapeDtypeStruct((b,), jnp.int32),
+        jax.ShapeDtypeStruct((b,), jnp.float32), jax.ShapeDtypeStruct((b,), jnp.float32))  # fmt: skip
+    call = pl.pallas_call(kernel, out_shape=out, grid=(b,), input_output_aliases={5: 0, 6: 1, 7: 2, 8: 3, 9: 4},
+                          name="floor_lean_one_kernel", **pallas_options())  # fmt: skip
+    pa, bm, sc, tc, ctr, idx, tiers, _, w = call(key_data, prm, cnt, pidx, ptd, pa, bm, sc, tc, ctr)
+    return idx, tiers, w, pa, bm, sc, tc, ctr
+
+
+def lean_state(key, capacity: int, batch: int, k: int = 10):
+    """A filled buffer in _lean_kernel's layout: each slot's p^alpha (uniform in (0, 1]) in one random tier."""
+    nb = -(-capacity // (k * k))
+    k1, k2 = jax.random.split(key)
+    p = 1.0 - jax.random.uniform(k1, (nb * k * k,))
+    tier = jax.random.randint(k2, (nb * k * k,), 0, 3)
+    pa = jnp.stack([jnp.where(tier == t, p, 0.0) for t in range(3)])  # [3, slots]
+    bm = pa.reshape(3, nb, k * k).sum(axis=2).reshape(-1)
+    tc = jnp.stack([jnp.sum(tier == t) for t in range(3)]).astype(jnp.int32)
+    sc = jnp.array([1.0, 0.8, 0.4, 0.1], jnp.float32)
+    return (pa.reshape(-1), bm, sc, tc, jnp.zeros((2,), jnp.int32), jnp.zeros((batch,), jnp.int32),
+            jnp.zeros((batch,), jnp.float32))  # fmt: skip
+
+
 def runner(batch: int, iters: int, n_kernels: int, k: int = 10):
     """bench_replay.uniform_runner's step, plus `n_kernels` trivial kernels: one after the draw (fed by the
     indices, as the sample kernel), one after the TD errors (as the update kernel). n_kernels = 3: the grid
@@ -227,6 +367,26 @@ def runner(batch: int, iters: int, n_kernels: int, k: int = 10):
         storage, count, acc, vec = carry
         k1, k2 = jax.random.split(key)
         idx = jax.random.randint(k1, (batch,), 0, count)
+        if n_kernels == 6:
+            pa, bm, sc, tc, ctr, pidx, ptd = vec
+            prm = jnp.asarray(LEAN_PARAMS, jnp.float32)
+            idx, _, w, pa, bm, sc, tc, ctr = lean_step(
+                jax.random.key_data(k1).astype(jnp.uint32),
+                prm,
+                count.reshape(1),
+                pidx,
+                ptd,
+                pa,
+                bm,
+                sc,
+                tc,
+                ctr,
+                k,
+            )
+            tr = jax.tree.map(lambda x: x[jnp.minimum(idx, count - 1)], storage)
+            td = br.fake_td(k2, tr, batch)
+            out = acc + br.checksum(tr) + jnp.sum(td * w)
+            return (storage, count, out, (pa, bm, sc, tc, ctr, idx, td)), None
         if n_kernels in (4, 5):
             pa, bm, ctr, pidx, ptd = vec
             idx, w, pa, bm, ctr = one_kernel(
@@ -275,12 +435,13 @@ def main() -> None:
     example = br.transition_example((7, 7, 2), 6)
     storage = br.random_batch(key, example, a.capacity)
     k = 10  # blocks of k x k leaves (in 16 x 16 tiles), groups of k blocks: the library's fan-out at 10k
-    runs = {n: jax.jit(runner(a.batch, a.iters, n, k)) for n in (0, 1, 2, 3, 4, 5)}
+    runs = {n: jax.jit(runner(a.batch, a.iters, n, k)) for n in (0, 1, 2, 3, 4, 5, 6)}
     carry0 = (storage, jnp.int32(a.capacity), jnp.float32(0), jnp.zeros((a.batch,), jnp.float32))
     nb = k * -(-a.capacity // k**3)
     leaves = (jax.random.uniform(key, (nb * k * k,)), jnp.ones((nb,), jnp.float32))
     one = (*leaves, jnp.zeros((2,), jnp.int32), jnp.zeros((a.batch,), jnp.int32), jnp.zeros((a.batch,)))
     carries = {n: carry0 if n < 3 else (*carry0[:3], leaves if n == 3 else one) for n in runs}
+    carries[6] = (*carry0[:3], lean_state(key, a.capacity, a.batch, k))
     times, last = {n: [] for n in runs}, {}
     for r in range(a.repeats + 1):  # round 0 compiles and warms up; rows interleaved round by round
         for n, run in runs.items():
@@ -296,12 +457,13 @@ def main() -> None:
     names = {0: "uniform buffer", 1: "+ 1 trivial kernel", 2: "+ 2 trivial kernels",
              3: "+ grid shapes (2-round sample, max, 1-round update)",
              4: "+ one kernel, B programs (update, barrier, 2-round sample, barrier, max)",
-             5: "+ one kernel, 1 program of 4 warps (same rounds)"}  # fmt: skip
+             5: "+ one kernel, 1 program of 4 warps (same rounds)",
+             6: "+ one lean kernel with the work (update, 3 barriers, 2-level cumsum draw, weights)"}  # fmt: skip
     for n in runs:
         print(f"| {names[n]} | {med[n]:.1f} | {min(times[n]):.1f} | {med[n] / med[0]:.2f}x |")
     # The barrier counter after the last call: ctr[1] counts spins that gave up (0: every barrier held).
-    ctr = last[4][0][3][2]
-    print(f"one kernel, B programs: {int(ctr[0])} barrier arrivals, {int(ctr[1])} spins gave up")
+    for n, c in ((4, last[4][0][3][2]), (6, last[6][0][3][4])):
+        print(f"{names[n][2:]}: {int(c[0])} barrier arrivals, {int(c[1])} spins gave up")
 
 
 if __name__ == "__main__":
