@@ -25,6 +25,15 @@ each on an H100's 132 SMs allows, and the spin is bounded so a program that is n
 phase 2 as the sample shape, a second barrier, then each program divides its weight by the maximum. "one
 kernel, 1 program": the same rounds in one program of 4 warps, the batch in lanes, block barriers only.
 
+The seventh row ("one lean kernel with the work", _lean_kernel) is one kernel per step that does the
+replay step's work: the last batch's update (p^alpha into the slot's new tier, the last of duplicate draws
+writing, tier sizes by atomics, the batch's per-tier mean |delta| and the maximum priority), a barrier,
+the touched blocks' sums, a barrier, the draw (the library's quotas and tier, then two levels where the
+library has four: the tier's block masses as one vector with a cumsum, then the block's leaves with a
+cumsum), the raw weight, a barrier and the normalisation. Its draws follow the same distribution but are
+not the library's (so it is a measure, not a drop-in kernel): if even this row is above ~1.25x, no
+one-kernel design with the step's arithmetic meets the goal on the card.
+
   python benchmarks/gpu/kernel_floor.py [--capacity 10000] [--batch 64] [--iters 200] [--repeats 5]
 
 On a CPU the kernels run in interpret mode (a correctness check of the script, not a timing).
