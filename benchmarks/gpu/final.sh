@@ -12,7 +12,8 @@ export PYTHONUNBUFFERED=1
 mkdir -p $OUT/f
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/f/gpu.txt 2>&1
 # The floor (kernel_floor.py): the uniform step plus one or two trivial kernels on its dependency chain,
-# kernels of the grid design's shape, and one kernel per step (B programs with grid barriers, or one).
+# kernels of the grid design's shape, and one kernel per step (B programs with grid barriers, or one; and
+# B programs doing the step's work with a lean two-level draw).
 STAGES=" ${STAGES:-floor replay train} "
 # A mode token such as grid+kernel: the gather mode before "+", SSPDQN_PALLAS_REFRESH after it (default
 # fused); n is the token with "_" for "+", for file names.
