@@ -454,10 +454,11 @@ def test_kernel_floor_one_kernel_shapes_do_what_the_benchmark_says(monkeypatch):
 
 
 def test_kernel_floor_lean_kernel_does_the_replay_step(monkeypatch):
-    # kernel_floor.py's lean one-kernel row, in interpret mode: the last batch's slots take p^alpha of
+    # kernel_floor.py's lean one-kernel rows, in interpret mode: the last batch's slots take p^alpha of
     # their TD error in the tier it names (the other tiers' leaves zeroed), the tier sizes, the batch's
     # per-tier mean |delta|, the max priority and every touched block's sums follow; the next draw is
-    # a slot with mass; three barriers per program; one Triton call per step.
+    # a slot with mass; three barriers per program (two when XLA takes the weights' maximum); one Triton
+    # call per step.
     br, kf = _floor_modules(monkeypatch)
     storage, _ = _floor_storage(br)
     state = kf.lean_state(jax.random.key(3), 10_000, 64)
@@ -465,7 +466,15 @@ def test_kernel_floor_lean_kernel_does_the_replay_step(monkeypatch):
     ptd = jnp.where(jnp.arange(64) < 40, 0.9, 0.1)  # 40 go to tier H, 24 to tier L
     state = (*state[:5], pidx, ptd)
     carry = (storage, jnp.int32(10_000), jnp.float32(0), state)
-    (_, _, acc, (pa, bm, sc, tc, ctr, idx, _)), _ = jax.jit(kf.runner(64, 1, 6))(carry, jax.random.key(1))
+    for row, barriers in ((6, 3), (7, 2)):  # the weights normalised in the kernel, or by XLA
+        _check_lean_row(kf, monkeypatch, carry, row, barriers)
+
+
+def _check_lean_row(kf, monkeypatch, carry, row, barriers):
+    """One step of kernel_floor's lean row `row` from `carry`, checked as the test above says."""
+    state = carry[3]
+    pidx = state[5]
+    (_, _, acc, (pa, bm, sc, tc, ctr, idx, _)), _ = jax.jit(kf.runner(64, 1, row))(carry, jax.random.key(1))
     pa = np.asarray(pa).reshape(3, 10_000)
     p, ix = np.asarray(pidx), np.asarray(idx)
     np.testing.assert_allclose(pa[0, p[:40]], 0.91**0.6, rtol=1e-6)
@@ -476,5 +485,5 @@ def test_kernel_floor_lean_kernel_does_the_replay_step(monkeypatch):
     np.testing.assert_allclose(np.asarray(bm).reshape(3, 100), pa.reshape(3, 100, 100).sum(2), rtol=1e-5)
     np.testing.assert_allclose(np.asarray(sc), [1.0, 0.9, np.asarray(state[2])[2], 0.1], rtol=1e-6)
     assert ((0 <= ix) & (ix < 10_000)).all() and (pa[:, ix].sum(0) > 0).all() and np.isfinite(float(acc))
-    assert int(ctr[0]) == 3 * 64 and int(ctr[1]) == 0
-    assert _triton_calls(kf, monkeypatch, 6, carry) == 1
+    assert int(ctr[0]) == barriers * 64 and int(ctr[1]) == 0, row
+    assert _triton_calls(kf, monkeypatch, row, carry) == 1, row

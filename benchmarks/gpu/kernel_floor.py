@@ -32,7 +32,8 @@ the touched blocks' sums, a barrier, the draw (the library's quotas and tier, th
 library has four: the tier's block masses as one vector with a cumsum, then the block's leaves with a
 cumsum), the raw weight, a barrier and the normalisation. Its draws follow the same distribution but are
 not the library's (so it is a measure, not a drop-in kernel): if even this row is above ~1.25x, no
-one-kernel design with the step's arithmetic meets the goal on the card.
+one-kernel design with the step's arithmetic meets the goal on the card. The eighth row is the same kernel
+without the third barrier, the weights divided by their maximum in XLA (as the library's grid design does).
 
   python benchmarks/gpu/kernel_floor.py [--capacity 10000] [--batch 64] [--iters 200] [--repeats 5]
 
@@ -233,7 +234,7 @@ LEAN_PARAMS = (2.0, 0.6, 0.3, 0.1, 0.02, 1.0, 0.4, 0.6, 0.01, 0.6, 0.2) + (0.0,)
 
 
 def _lean_kernel(key_ref, prm_ref, cnt_ref, pidx_ref, ptd_ref, pa_in, bm_in, sc_in, tc_in, ctr_in, pa_ref,
-                 bm_ref, sc_ref, tc_ref, ctr_ref, idx_ref, tier_ref, raw_ref, w_ref, *, nb, k, limit):  # fmt: skip
+                 bm_ref, sc_ref, tc_ref, ctr_ref, idx_ref, tier_ref, raw_ref, w_ref, *, nb, k, limit, norm):  # fmt: skip
     """One kernel per step doing the replay step's work with a lean descent: the last batch's update (the
     slot's p^alpha into its new tier, the last of duplicate draws writing; tier counts by atomics; the
     batch's per-tier mean |delta| and the maximum priority), a barrier, each program's block sums, a barrier,
@@ -327,6 +328,9 @@ def _lean_kernel(key_ref, prm_ref, cnt_ref, pidx_ref, ptd_ref, pa_in, bm_in, sc_
     idx_ref[j] = blk * bs + pos
     tier_ref[j] = tier
     raw_ref[j] = raw
+    if not norm:  # the division by the batch maximum is left to XLA (lean_step)
+        w_ref[j] = raw
+        return
     _grid_barrier(ctr_ref, batch, limit)
     all_raw = raw_ref[lanes]
     if not limit:  # interpret mode: only the programs before this one have written theirs
@@ -335,19 +339,24 @@ def _lean_kernel(key_ref, prm_ref, cnt_ref, pidx_ref, ptd_ref, pa_in, bm_in, sc_
     w_ref[j] = jnp.where(prm[5] == rg._IS_OFF, 1.0, w) * (raw > 0).astype(jnp.float32)
 
 
-def lean_step(key_data, prm, cnt, pidx, ptd, pa, bm, sc, tc, ctr, k):
+def lean_step(key_data, prm, cnt, pidx, ptd, pa, bm, sc, tc, ctr, k, norm=True):
     """(indices, tiers, weights, pa, bm, sc, tc, ctr) by _lean_kernel: pa f32[3 * nb * k * k] leaves (tier,
     block, slot), bm f32[3 * nb] block masses, sc f32[4] (max priority, three mean |delta|), tc i32[3]
-    tier sizes, ctr i32[2] the barrier counter."""
+    tier sizes, ctr i32[2] the barrier counter. norm: the weights divided by their maximum in the kernel
+    (a third barrier), else by XLA after it (replay_gpu._normalise, as the library's grid design)."""
     b, nb = pidx.shape[0], bm.shape[0] // 3
     interpret = not on_gpu()
-    kernel = functools.partial(_lean_kernel, nb=nb, k=k, limit=0 if interpret else SPIN_LIMIT)
+    kernel = functools.partial(_lean_kernel, nb=nb, k=k, limit=0 if interpret else SPIN_LIMIT, norm=norm)
     out = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (pa, bm, sc, tc, ctr)) + (
         jax.ShapeDtypeStruct((b,), jnp.int32), jax.ShapeDtypeStruct((b,), jnp.int32),
         jax.ShapeDtypeStruct((b,), jnp.float32), jax.ShapeDtypeStruct((b,), jnp.float32))  # fmt: skip
     call = pl.pallas_call(kernel, out_shape=out, grid=(b,), input_output_aliases={5: 0, 6: 1, 7: 2, 8: 3, 9: 4},
                           name="floor_lean_one_kernel", **pallas_options())  # fmt: skip
     pa, bm, sc, tc, ctr, idx, tiers, _, w = call(key_data, prm, cnt, pidx, ptd, pa, bm, sc, tc, ctr)
+    if not norm:
+        from sspdqn_jax.replay_gpu import _normalise
+
+        w = _normalise(w, prm[5])
     return idx, tiers, w, pa, bm, sc, tc, ctr
 
 
@@ -370,13 +379,14 @@ def runner(batch: int, iters: int, n_kernels: int, k: int = 10):
     indices, as the sample kernel), one after the TD errors (as the update kernel). n_kernels = 3: the grid
     shapes instead (the carried vector then holds the leaves and the block masses); 4 and 5: one kernel
     per step with B programs or one (the carried vector: leaves, block masses, barrier counter, the last
-    batch's indices and TD errors)."""
+    batch's indices and TD errors); 6 and 7: the lean kernel with the step's work, its weights normalised
+    inside it or by XLA (the carried vector: lean_state's)."""
 
     def step(carry, key):
         storage, count, acc, vec = carry
         k1, k2 = jax.random.split(key)
         idx = jax.random.randint(k1, (batch,), 0, count)
-        if n_kernels == 6:
+        if n_kernels in (6, 7):
             pa, bm, sc, tc, ctr, pidx, ptd = vec
             prm = jnp.asarray(LEAN_PARAMS, jnp.float32)
             idx, _, w, pa, bm, sc, tc, ctr = lean_step(
@@ -391,6 +401,7 @@ def runner(batch: int, iters: int, n_kernels: int, k: int = 10):
                 tc,
                 ctr,
                 k,
+                norm=n_kernels == 6,
             )
             tr = jax.tree.map(lambda x: x[jnp.minimum(idx, count - 1)], storage)
             td = br.fake_td(k2, tr, batch)
@@ -444,13 +455,13 @@ def main() -> None:
     example = br.transition_example((7, 7, 2), 6)
     storage = br.random_batch(key, example, a.capacity)
     k = 10  # blocks of k x k leaves (in 16 x 16 tiles), groups of k blocks: the library's fan-out at 10k
-    runs = {n: jax.jit(runner(a.batch, a.iters, n, k)) for n in (0, 1, 2, 3, 4, 5, 6)}
+    runs = {n: jax.jit(runner(a.batch, a.iters, n, k)) for n in range(8)}
     carry0 = (storage, jnp.int32(a.capacity), jnp.float32(0), jnp.zeros((a.batch,), jnp.float32))
     nb = k * -(-a.capacity // k**3)
     leaves = (jax.random.uniform(key, (nb * k * k,)), jnp.ones((nb,), jnp.float32))
     one = (*leaves, jnp.zeros((2,), jnp.int32), jnp.zeros((a.batch,), jnp.int32), jnp.zeros((a.batch,)))
     carries = {n: carry0 if n < 3 else (*carry0[:3], leaves if n == 3 else one) for n in runs}
-    carries[6] = (*carry0[:3], lean_state(key, a.capacity, a.batch, k))
+    carries[6] = carries[7] = (*carry0[:3], lean_state(key, a.capacity, a.batch, k))
     times, last = {n: [] for n in runs}, {}
     for r in range(a.repeats + 1):  # round 0 compiles and warms up; rows interleaved round by round
         for n, run in runs.items():
@@ -467,11 +478,12 @@ def main() -> None:
              3: "+ grid shapes (2-round sample, max, 1-round update)",
              4: "+ one kernel, B programs (update, barrier, 2-round sample, barrier, max)",
              5: "+ one kernel, 1 program of 4 warps (same rounds)",
-             6: "+ one lean kernel with the work (update, 3 barriers, 2-level cumsum draw, weights)"}  # fmt: skip
+             6: "+ one lean kernel with the work (update, 3 barriers, 2-level cumsum draw, weights)",
+             7: "+ the same, 2 barriers, the weights' maximum in XLA"}  # fmt: skip
     for n in runs:
         print(f"| {names[n]} | {med[n]:.1f} | {min(times[n]):.1f} | {med[n] / med[0]:.2f}x |")
     # The barrier counter after the last call: ctr[1] counts spins that gave up (0: every barrier held).
-    for n, c in ((4, last[4][0][3][2]), (6, last[6][0][3][4])):
+    for n, c in ((4, last[4][0][3][2]), (6, last[6][0][3][4]), (7, last[7][0][3][4])):
         print(f"{names[n][2:]}: {int(c[0])} barrier arrivals, {int(c[1])} spins gave up")
 
 
