@@ -449,6 +449,24 @@ def parse_args(doc: str) -> argparse.Namespace:
     return ap.parse_args()
 
 
+NAMES = {0: "uniform buffer", 1: "+ 1 trivial kernel", 2: "+ 2 trivial kernels",
+         3: "+ grid shapes (2-round sample, max, 1-round update)",
+         4: "+ one kernel, B programs (update, barrier, 2-round sample, barrier, max)",
+         5: "+ one kernel, 1 program of 4 warps (same rounds)",
+         6: "+ one lean kernel with the work (update, 3 barriers, 2-level cumsum draw, weights)",
+         7: "+ the same, 2 barriers, the weights' maximum in XLA"}  # fmt: skip
+
+
+def barrier_counts(n: int, out) -> str:
+    """Row n's barrier counter after a call (ctr[0] arrivals, ctr[1] spins that gave up: 0 when every
+    barrier held), as words; "" for the rows without grid barriers."""
+    pos = {4: 2, 6: 4, 7: 4}
+    if n not in pos:
+        return ""
+    c = out[0][3][pos[n]]
+    return f"{int(c[0])} barrier arrivals, {int(c[1])} spins gave up"
+
+
 def main() -> None:
     a = parse_args(__doc__)
     key = jax.random.key(0)
@@ -469,22 +487,20 @@ def main() -> None:
             last[n] = jax.block_until_ready(run(carries[n], jax.random.fold_in(key, r)))
             if r:
                 times[n].append((time.perf_counter() - t0) / a.iters * 1e6)
+            else:  # the first call, as it ends: should a later row hang or fail, this much is printed
+                bar = barrier_counts(n, last[n])
+                print(f"first call {time.perf_counter() - t0:.1f} s: {NAMES[n]}" + (f" ({bar})" if bar else ""),
+                      flush=True)  # fmt: skip
     med = {n: sorted(t)[len(t) // 2] for n, t in times.items()}
     print(f"# device: {jax.devices()[0].device_kind}, jax {jax.__version__}, C={a.capacity}, B={a.batch}, "
           f"{a.iters} scan steps, median of {a.repeats}")  # fmt: skip
     print("| step | wall us/iter (median) | min | / uniform |")
     print("|---|---:|---:|---:|")
-    names = {0: "uniform buffer", 1: "+ 1 trivial kernel", 2: "+ 2 trivial kernels",
-             3: "+ grid shapes (2-round sample, max, 1-round update)",
-             4: "+ one kernel, B programs (update, barrier, 2-round sample, barrier, max)",
-             5: "+ one kernel, 1 program of 4 warps (same rounds)",
-             6: "+ one lean kernel with the work (update, 3 barriers, 2-level cumsum draw, weights)",
-             7: "+ the same, 2 barriers, the weights' maximum in XLA"}  # fmt: skip
     for n in runs:
-        print(f"| {names[n]} | {med[n]:.1f} | {min(times[n]):.1f} | {med[n] / med[0]:.2f}x |")
-    # The barrier counter after the last call: ctr[1] counts spins that gave up (0: every barrier held).
-    for n, c in ((4, last[4][0][3][2]), (6, last[6][0][3][4]), (7, last[7][0][3][4])):
-        print(f"{names[n][2:]}: {int(c[0])} barrier arrivals, {int(c[1])} spins gave up")
+        print(f"| {NAMES[n]} | {med[n]:.1f} | {min(times[n]):.1f} | {med[n] / med[0]:.2f}x |")
+    for n in runs:  # after the last call
+        if barrier_counts(n, last[n]):
+            print(f"{NAMES[n][2:]}: {barrier_counts(n, last[n])}")
 
 
 if __name__ == "__main__":
