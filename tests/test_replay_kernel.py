@@ -474,7 +474,14 @@ def _check_lean_row(kf, monkeypatch, carry, row, barriers):
     """One step of kernel_floor's lean row `row` from `carry`, checked as the test above says."""
     state = carry[3]
     pidx = state[5]
-    (_, _, acc, (pa, bm, sc, tc, ctr, idx, _)), _ = jax.jit(kf.runner(64, 1, row))(carry, jax.random.key(1))
+    out = jax.jit(kf.runner(64, 1, row))(carry, jax.random.key(1))
+    (_, _, acc, (pa, bm, sc, tc, ctr, idx, _)), _ = out
+    # The script's own check of the buffer after a call (what it prints on the GPU) agrees, and catches a
+    # stale block sum.
+    assert kf.lean_consistency(out).startswith("state consistent")
+    vec = out[0][3]
+    stale = ((*out[0][:3], (vec[0], vec[1].at[int(pidx[0]) // 100].add(0.5), *vec[2:])), None)
+    assert kf.lean_consistency(stale).startswith("state INCONSISTENT")
     pa = np.asarray(pa).reshape(3, 10_000)
     p, ix = np.asarray(pidx), np.asarray(idx)
     np.testing.assert_allclose(pa[0, p[:40]], 0.91**0.6, rtol=1e-6)

@@ -467,6 +467,22 @@ def barrier_counts(n: int, out) -> str:
     return f"{int(c[0])} barrier arrivals, {int(c[1])} spins gave up"
 
 
+def lean_consistency(out, k: int = 10) -> str:
+    """Whether a lean row's buffer after a call is what its barriers promise: every slot in one tier, the
+    tier sizes equal to the slots per tier, the block masses equal to their leaves' sums (up to summation
+    order). A barrier that lets a program read before the writes it waits for shows here."""
+    import numpy as np
+
+    pa, bm, _, tc = (np.asarray(x) for x in out[0][3][:4])
+    pa = pa.reshape(3, -1)
+    sums = pa.reshape(3, -1, k * k).sum(axis=2)
+    err = float(np.max(np.abs(bm.reshape(3, -1) - sums) / np.maximum(sums, 1e-30)))
+    one = bool(((pa > 0).sum(axis=0) == 1).all())
+    sizes = bool((tc == (pa > 0).sum(axis=1)).all())
+    ok = one and sizes and err < 1e-4
+    return f"state {'consistent' if ok else 'INCONSISTENT'} (one tier per slot {one}, tier sizes {sizes}, block sums rel. error {err:.1e})"
+
+
 def main() -> None:
     a = parse_args(__doc__)
     key = jax.random.key(0)
@@ -501,6 +517,8 @@ def main() -> None:
     for n in runs:  # after the last call
         if barrier_counts(n, last[n]):
             print(f"{NAMES[n][2:]}: {barrier_counts(n, last[n])}")
+    for n in (6, 7):
+        print(f"{NAMES[n][2:]}: {lean_consistency(last[n], k)}")
 
 
 if __name__ == "__main__":
