@@ -15,7 +15,7 @@ weights' batch maximum in XLA; an update kernel of B programs, each storing its 
 block's [k, k] leaves and storing their sum. What the library's kernels cost above this row is their
 arithmetic (threefry, quotas, prefix tiles); what this row costs above the uniform step is the design's.
 
-The last two rows are one kernel per step, the shape that session 10 named as the only one left: the update
+Rows 4 and 5 are one kernel per step, the shape that session 10 named as the only one left: the update
 of the last batch and the draw of the next in one kernel (the step carries the last batch's indices and TD
 errors), the weights divided by the batch maximum inside it, so the step has the uniform step's XLA
 kernels plus this one. "one kernel, B programs": phase 1 as the update shape above, a grid-wide barrier
@@ -58,6 +58,8 @@ from jax.experimental import pallas as pl
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import bench_replay as br  # noqa: E402
 
+from sspdqn_jax import replay_gpu as rg  # noqa: E402
+from sspdqn_jax import threefry  # noqa: E402
 from sspdqn_jax.replay_gpu import _pow2, _tile_offsets  # noqa: E402
 
 
@@ -245,9 +247,6 @@ def _lean_kernel(key_ref, prm_ref, cnt_ref, pidx_ref, ptd_ref, pa_in, bm_in, sc_
     del pa_in, bm_in, sc_in, tc_in, ctr_in  # aliased to the outputs
     from jax.experimental.pallas import triton as plgpu
 
-    from sspdqn_jax import replay_gpu as rg
-    from sspdqn_jax import threefry
-
     j, batch = pl.program_id(0), pidx_ref.shape[0]
     bs, kp, nbp = k * k, _pow2(k * k), _pow2(nb)
     prm = [prm_ref[r] for r in range(7)]
@@ -354,9 +353,7 @@ def lean_step(key_data, prm, cnt, pidx, ptd, pa, bm, sc, tc, ctr, k, norm=True):
                           name="floor_lean_one_kernel", **pallas_options())  # fmt: skip
     pa, bm, sc, tc, ctr, idx, tiers, _, w = call(key_data, prm, cnt, pidx, ptd, pa, bm, sc, tc, ctr)
     if not norm:
-        from sspdqn_jax.replay_gpu import _normalise
-
-        w = _normalise(w, prm[5])
+        w = rg._normalise(w, prm[5])
     return idx, tiers, w, pa, bm, sc, tc, ctr
 
 
@@ -385,8 +382,7 @@ def runner(batch: int, iters: int, n_kernels: int, k: int = 10):
     def step(carry, key):
         storage, count, acc, vec = carry
         k1, k2 = jax.random.split(key)
-        idx = jax.random.randint(k1, (batch,), 0, count)
-        if n_kernels in (6, 7):
+        if n_kernels in (6, 7):  # the kernel draws its own uniforms from k1
             pa, bm, sc, tc, ctr, pidx, ptd = vec
             prm = jnp.asarray(LEAN_PARAMS, jnp.float32)
             idx, _, w, pa, bm, sc, tc, ctr = lean_step(
@@ -407,6 +403,7 @@ def runner(batch: int, iters: int, n_kernels: int, k: int = 10):
             td = br.fake_td(k2, tr, batch)
             out = acc + br.checksum(tr) + jnp.sum(td * w)
             return (storage, count, out, (pa, bm, sc, tc, ctr, idx, td)), None
+        idx = jax.random.randint(k1, (batch,), 0, count)
         if n_kernels in (4, 5):
             pa, bm, ctr, pidx, ptd = vec
             idx, w, pa, bm, ctr = one_kernel(
@@ -479,8 +476,8 @@ def lean_consistency(out, k: int = 10) -> str:
     err = float(np.max(np.abs(bm.reshape(3, -1) - sums) / np.maximum(sums, 1e-30)))
     one = bool(((pa > 0).sum(axis=0) == 1).all())
     sizes = bool((tc == (pa > 0).sum(axis=1)).all())
-    ok = one and sizes and err < 1e-4
-    return f"state {'consistent' if ok else 'INCONSISTENT'} (one tier per slot {one}, tier sizes {sizes}, block sums rel. error {err:.1e})"
+    verdict = "consistent" if one and sizes and err < 1e-4 else "INCONSISTENT"
+    return f"state {verdict} (one tier per slot {one}, tier sizes {sizes}, block sums rel. error {err:.1e})"
 
 
 def main() -> None:
@@ -515,8 +512,8 @@ def main() -> None:
     for n in runs:
         print(f"| {NAMES[n]} | {med[n]:.1f} | {min(times[n]):.1f} | {med[n] / med[0]:.2f}x |")
     for n in runs:  # after the last call
-        if barrier_counts(n, last[n]):
-            print(f"{NAMES[n][2:]}: {barrier_counts(n, last[n])}")
+        if bar := barrier_counts(n, last[n]):
+            print(f"{NAMES[n][2:]}: {bar}")
     for n in (6, 7):
         print(f"{NAMES[n][2:]}: {lean_consistency(last[n], k)}")
 
