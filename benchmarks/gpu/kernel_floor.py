@@ -42,6 +42,11 @@ On a CPU the kernels run in interpret mode (a correctness check of the script, n
 Read the added microseconds rather than the ratios: the carry is not donated and each call is timed whole,
 so the uniform row here (17-19 us on an H100, session 8) carries a per-call overhead that
 `bench_replay.py`'s uniform row (12.6 us) does not, which lowers every ratio here.
+
+Measured on an H100 (session 13, benchmarks/gpu/2026-12-15-h100-s13/, two calls): grid shapes +2.6-4.7 us,
+one kernel of B programs with no arithmetic +6.0-8.6 us, the lean kernel +10.7-14.1 us (3 barriers) and
++9.3-12.1 us (2 barriers); the library's two kernels add 7.7-8.9 us to bench_replay.py's uniform row in the
+same calls. One kernel per step is slower: each grid barrier costs more than the launch it saves.
 """
 
 import argparse
