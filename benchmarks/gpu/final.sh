@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One device call for the GPU replay step (~3 min; results of its runs in benchmarks/gpu/2026-12-14-h100-s8/,
-# -s9/, 2026-12-15-h100-s10/ and -s13/): the floor (uniform step + trivial kernels, kernel_floor.py), then the library's Pallas kernels
-# beside the XLA path and the uniform buffer at 10k, then the fused train step.
+# -s9/, 2026-12-15-h100-s10/ and -s13/): the floor (uniform step + trivial kernels, kernel_floor.py), then
+# the library's Pallas kernels beside the XLA path and the uniform buffer at 10k, then the fused train step.
 # STAGES picks the parts (default "floor replay train"; "table" adds the full bench_replay table at 10k and
 # 1M); REPLAY_MODES the designs timed (default "grid lane"; any of lane, tile, grid, and grid+kernel or
 # grid+fused: the grid design with SSPDQN_PALLAS_REFRESH set so, fused being the default) and CHECK_MODES
