@@ -141,7 +141,7 @@ def main(argv=None):
         env=args.env,
     )
     rows = []
-    for n in [int(x) for x in args.agents.split(",")]:
+    for n in [int(x) for x in args.agents.split(",") if x.strip()]:  # "" skips the throughput rows
         r, tr, state = time_chunks(env, params_for, n, args.steps, args.repeats, VARIANTS)
         rows.append(r)
         print(json.dumps(r), flush=True)
