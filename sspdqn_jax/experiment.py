@@ -1,0 +1,524 @@
+"""An experiment as a value: a frozen, typed `ExperimentConfig`, validated without JAX, and `run(config)`.
+
+    from sspdqn_jax import experiment
+    cfg = experiment.ExperimentConfig(preset="small", lr=(1e-3, 3e-4), gamma=(0.99, 0.95), seeds=2)
+    result = experiment.run(cfg)          # one compiled program for every agent; result.run_dir, .summary
+
+Every field has the name of its command-line flag (`lr` is `--lr`, `batch_size` is `--batch-size`). A field left
+at None takes the preset's value (`PRESETS`, over `DEFAULTS`); the resolved config keeps no None but for the
+fields where None means something (no time limit, all devices, a derived run name, the other env's options).
+
+Agents are the cartesian product of the sweep values (`SWEEP_AXES`: the learning rate, the discount and the
+env's traced reward and map parameters, each a tuple), the variants, the reward modes and the seeds; every
+agent is one row of the vmapped HParams, so a sweep is still one XLA program. `agent_labels` names each agent
+by its variant, reward mode, seed and every swept value (an axis with more than one value).
+
+This module does not import JAX: a bad config fails in well under a second with a `ConfigError` whose one-line
+message names the flag and the allowed range. `run` (in `sspdqn_jax.runner`) imports JAX when it is called.
+"""
+
+import dataclasses
+import itertools
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+SCHEMA_VERSION = 1
+VARIANTS = ("dqn", "per", "ss", "ss_per")
+REWARD_MODES = ("sparse", "shaped")
+PAPER_REWARD = {"dqn": "sparse", "per": "sparse", "ss": "sparse", "ss_per": "shaped"}
+"""The paper's assignment (`reward_modes=("paper",)`): baselines sparse, SS-PER-DQN shaped."""
+
+# Values every preset shares; a preset overrides any of them.
+DEFAULTS: dict[str, Any] = dict(
+    env="grid",
+    scenario="static",
+    is_weights="tier",
+    seed_start=0,
+    fixed_map=False,
+    egocentric=(False,),
+    r_goal=(10.0,),
+    r_collision=(-10.0,),
+    lambda1=(1.0,),
+    lambda2=(0.5,),
+    theta_max=(30.0,),
+    c_step=(0.01,),
+    n_envs=1,
+    batch_size=64,
+    buffer=10_000,
+    lr=(1e-3,),
+    gamma=(0.99,),
+    target_update=100,
+    eps_decay=0.995,
+    time_limit=None,
+    out="results",
+    run_name=None,
+    figures=True,
+    progress=True,
+    checkpoint_seconds=60.0,
+    keep_checkpoints=0,
+    devices=None,
+    distributed=False,
+)
+PRESETS: dict[str, dict[str, Any]] = {
+    # A CPU-sized default: minutes on a laptop.
+    "small": dict(
+        variants=("dqn", "ss_per"),
+        reward_modes=("paper",),
+        seeds=2,
+        episodes=300,
+        max_steps=100,
+        grid_size=10,
+        density=(0.1,),
+        learning_starts=500,
+        chunk_steps=500,
+        eval_episodes=100,
+    ),
+    # Table 3's protocol: 4 variants x both reward modes x 5 seeds x 1,000 episodes x <= 500 steps, 20x20 grid
+    # at density 0.2, 200 test episodes.
+    "paper": dict(
+        variants=VARIANTS,
+        reward_modes=REWARD_MODES,
+        seeds=5,
+        episodes=1000,
+        max_steps=500,
+        grid_size=20,
+        density=(0.2,),
+        learning_starts=1000,
+        chunk_steps=2000,
+        eval_episodes=200,
+    ),
+}
+
+# Traced hyper-parameters that take a list: (learning rate, discount) per agent, and the env params they
+# reach (grid and lidar share the reward constants; density and egocentric are Grid World's).
+SWEEP_AXES = ("lr", "gamma", "density", "egocentric", "lambda1", "lambda2", "theta_max", "r_goal", "r_collision", "c_step")
+ENV_AXES = SWEEP_AXES[2:]
+GRID_ONLY = ("grid_size", "density", "fixed_map", "egocentric")
+LIDAR_ONLY = ("scenario",)
+
+
+class ConfigError(ValueError):
+    """A config value out of its range; the message is one line naming the CLI flag and the allowed range."""
+
+
+def flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """One field's type and allowed range; drives validation and the CLI's help text."""
+
+    kind: type  # int | float | bool | str
+    help: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple = ()
+    many: bool = False  # a tuple of values (a list of choices, or a sweep axis)
+    nullable: bool = False
+    none: str = "unset"  # what None means, for the help text
+
+    def allowed(self) -> str:
+        if self.choices:
+            s = ("a comma list from " if self.many else "one of ") + ",".join(self.choices)
+        elif self.kind is bool:
+            s = "true or false" + (" (a comma list sweeps)" if self.many else "")
+        elif self.kind is str:
+            s = "a path"
+        else:
+            what = "an integer" if self.kind is int else "a finite number"
+            lo, hi = _show(self.lo), _show(self.hi)
+            if self.lo is not None and self.hi is not None:
+                s = f"{what} in {'(' if self.lo_open else '['}{lo}, {hi}{')' if self.hi_open else ']'}"
+            elif self.lo is not None:
+                s = f"{what} {'>' if self.lo_open else '>='} {lo}"
+            else:
+                s = what
+            if self.many:
+                s += " (a comma list sweeps)"
+        return s
+
+    def error(self, name: str, value: Any) -> str | None:
+        """Why `value` is not allowed for field `name` (None when it is)."""
+        if value is None and self.nullable:
+            return None
+        values = value if self.many else (value,)
+        if self.many and (not isinstance(value, tuple) or not value):
+            return f"{flag(name)}={value!r}: must be a non-empty list; allowed: {self.allowed()}"
+        if self.many and len(set(values)) != len(values):
+            return f"{flag(name)}={_show(value)}: repeats a value; allowed: {self.allowed()}"
+        for v in values:
+            if v is None and self.nullable:
+                continue
+            if not self._ok(v):
+                return f"{flag(name)}={_show(v)}: not allowed; allowed: {self.allowed()}"
+        return None
+
+    def _ok(self, v: Any) -> bool:
+        if self.choices:
+            return v in self.choices
+        if self.kind is bool:
+            return isinstance(v, bool)
+        if self.kind is str:
+            return isinstance(v, str) and v != ""
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            return False
+        if self.kind is int and not isinstance(v, int):
+            return False
+        if not math.isfinite(v):
+            return False
+        if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
+            return False
+        return not (self.hi is not None and (v >= self.hi if self.hi_open else v > self.hi))
+
+
+def _show(v: Any) -> str:
+    if isinstance(v, tuple | list):
+        return ",".join(_show(x) for x in v)
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, float) and v.is_integer() and abs(v) < 1e15:
+        return str(int(v)) if abs(v) >= 1e4 else f"{v:g}"
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+SPECS: dict[str, Spec] = dict(
+    preset=Spec(str, "where unset fields come from", choices=tuple(PRESETS)),
+    env=Spec(str, "environment: Grid World or the MJX lidar robot", choices=("grid", "lidar")),
+    scenario=Spec(str, "lidar scene (--env lidar only)", choices=("static", "dynamic"), nullable=True),
+    variants=Spec(str, "replay variants", choices=VARIANTS, many=True),
+    reward_modes=Spec(
+        str,
+        "reward modes (each variant runs with each), or 'paper': the paper's assignment (baselines sparse, "
+        "ss_per shaped)",
+        choices=(*REWARD_MODES, "paper"),
+        many=True,
+    ),
+    is_weights=Spec(
+        str,
+        "importance weights of the IS variants (per, ss_per): 'tier' = eq. (5) as the paper states it (N = tier "
+        "size); 'global' = each slot's true marginal probability (an ablation beyond the paper)",
+        choices=("tier", "global"),
+    ),
+    seeds=Spec(int, "seeds per (sweep point, variant, reward mode)", lo=1),
+    seed_start=Spec(int, "first seed", lo=0, hi=1_000_000_000),
+    episodes=Spec(int, "training episodes per agent", lo=1),
+    max_steps=Spec(int, "max steps per episode", lo=1, hi=1_000_000),
+    grid_size=Spec(int, "grid side length (--env grid only)", lo=5, hi=32, nullable=True),
+    density=Spec(
+        float, "obstacle density (--env grid only)", lo=0.0, hi=0.9, hi_open=True, many=True, nullable=True
+    ),
+    fixed_map=Spec(bool, "keep one map per agent across episodes (--env grid only)", nullable=True),
+    egocentric=Spec(
+        bool,
+        "depth patch turned so the heading points up, goal (dx, dy) in the robot frame (--env grid only; "
+        "docs/grid_world.md)",
+        many=True,
+        nullable=True,
+    ),
+    r_goal=Spec(float, "reward on reaching the goal", many=True),
+    r_collision=Spec(float, "reward on a collision", many=True),
+    lambda1=Spec(float, "eq. (1) progress scale", lo=0.0, many=True),
+    lambda2=Spec(float, "eq. (1) heading-change penalty", lo=0.0, many=True),
+    theta_max=Spec(float, "heading change (degrees) above which lambda2 applies", lo=0.0, hi=180.0, many=True),
+    c_step=Spec(float, "per-step penalty", lo=0.0, many=True),
+    n_envs=Spec(int, "envs per agent (1 = the paper's protocol)", lo=1),
+    batch_size=Spec(int, "mini-batch size B (Table 2: 64)", lo=1),
+    buffer=Spec(int, "replay capacity (Table 2: 10,000), >= --batch-size", lo=1),
+    learning_starts=Spec(
+        int, "transitions stored before the first update, in [--batch-size, --buffer]", lo=1
+    ),
+    lr=Spec(float, "Adam learning rate", lo=0.0, lo_open=True, many=True),
+    gamma=Spec(float, "discount factor", lo=0.0, hi=1.0, many=True),
+    target_update=Spec(int, "hard target sync every C gradient updates (Table 2: 100)", lo=1),
+    eps_decay=Spec(float, "per-episode epsilon decay", lo=0.0, hi=1.0, lo_open=True),
+    chunk_steps=Spec(int, "env steps per jitted chunk (the host acts between chunks)", lo=1),
+    eval_episodes=Spec(int, "greedy test episodes per agent", lo=1),
+    time_limit=Spec(
+        float,
+        "stop training after this many seconds (checked between chunks; a resumed run counts its earlier "
+        "time), then evaluate and report the agents as they are",
+        lo=0.0,
+        lo_open=True,
+        nullable=True,
+        none="no limit",
+    ),
+    out=Spec(str, "parent folder of run folders"),
+    run_name=Spec(
+        str, "run folder name under --out, no '..'", nullable=True, none="<env>-<preset>-<date>-<time>"
+    ),
+    figures=Spec(bool, "draw the figures"),
+    progress=Spec(bool, "show a progress bar"),
+    checkpoint_seconds=Spec(
+        float, "save a checkpoint after a chunk once this many seconds passed since the last (0 = every chunk)", lo=0.0
+    ),
+    keep_checkpoints=Spec(int, "checkpoints left in the run folder after it finished (while running: the last 2)", lo=0),
+    devices=Spec(int, "shard the agents over the first N devices", lo=1, nullable=True, none="all devices"),
+    distributed=Spec(
+        bool,
+        "several processes (one per host): jax.distributed.initialize() first; agents sharded over every "
+        "process's devices, process 0 writes the files (docs/sharding.md)",
+    ),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentConfig:
+    """A whole experiment: env, agents (sweep x variants x reward modes x seeds), training, outputs.
+
+    None means "the preset's value" (see `PRESETS`); sweep axes (`SWEEP_AXES`) take a value or a tuple.
+    Construction validates every field and raises `ConfigError`; the result is fully resolved.
+    """
+
+    preset: str = "small"
+    env: str | None = None
+    scenario: str | None = None
+    variants: tuple[str, ...] | None = None
+    reward_modes: tuple[str, ...] | None = None
+    is_weights: str | None = None
+    seeds: int | None = None
+    seed_start: int | None = None
+    episodes: int | None = None
+    max_steps: int | None = None
+    grid_size: int | None = None
+    density: tuple[float, ...] | None = None
+    fixed_map: bool | None = None
+    egocentric: tuple[bool, ...] | None = None
+    r_goal: tuple[float, ...] | None = None
+    r_collision: tuple[float, ...] | None = None
+    lambda1: tuple[float, ...] | None = None
+    lambda2: tuple[float, ...] | None = None
+    theta_max: tuple[float, ...] | None = None
+    c_step: tuple[float, ...] | None = None
+    n_envs: int | None = None
+    batch_size: int | None = None
+    buffer: int | None = None
+    learning_starts: int | None = None
+    lr: tuple[float, ...] | None = None
+    gamma: tuple[float, ...] | None = None
+    target_update: int | None = None
+    eps_decay: float | None = None
+    chunk_steps: int | None = None
+    eval_episodes: int | None = None
+    time_limit: float | None = None
+    out: str | None = None
+    run_name: str | None = None
+    figures: bool | None = None
+    progress: bool | None = None
+    checkpoint_seconds: float | None = None
+    keep_checkpoints: int | None = None
+    devices: int | None = None
+    distributed: bool | None = None
+
+    def __post_init__(self):
+        if self.preset not in PRESETS:
+            raise ConfigError(f"--preset={self.preset!r}: not allowed; allowed: one of {','.join(PRESETS)}")
+        given = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        env = given["env"] if given["env"] is not None else PRESETS[self.preset].get("env", DEFAULTS["env"])
+        # The other env's options must stay unset: a grid flag with --env lidar would be silently ignored.
+        for name in GRID_ONLY if env == "lidar" else LIDAR_ONLY if env == "grid" else ():
+            if given[name] is not None:
+                raise ConfigError(f"{flag(name)} is a {'Grid World' if env == 'lidar' else 'lidar'} option; not with --env {env}")
+        base = {**DEFAULTS, **PRESETS[self.preset]}
+        for name, value in given.items():
+            if value is None and name in base and not (name in GRID_ONLY and env == "lidar") and not (name in LIDAR_ONLY and env == "grid"):
+                value = base[name]
+            spec = SPECS.get(name)
+            if spec is not None and spec.many and value is not None:
+                value = _as_tuple(value, spec)
+            elif spec is not None and value is not None:
+                value = _as_scalar(value, spec)
+            object.__setattr__(self, name, value)
+        errors = [e for name, spec in SPECS.items() if (e := spec.error(name, getattr(self, name))) is not None]
+        errors += self._cross_errors() if not errors else []
+        if errors:
+            raise ConfigError("; ".join(errors))
+
+    def _cross_errors(self) -> list[str]:
+        e = []
+        if "paper" in self.reward_modes and len(self.reward_modes) > 1:
+            e.append(f"--reward-modes={_show(self.reward_modes)}: 'paper' stands alone; allowed: 'paper' or a comma list from sparse,shaped")
+        if self.buffer < self.batch_size:
+            e.append(f"--buffer={self.buffer}: must be >= --batch-size ({self.batch_size})")
+        if not self.batch_size <= self.learning_starts <= self.buffer:
+            e.append(
+                f"--learning-starts={self.learning_starts}: must be in [--batch-size, --buffer] = "
+                f"[{self.batch_size}, {self.buffer}]"
+            )
+        # An agent stores at most this many transitions; a larger learning_starts would train nothing.
+        most = (self.episodes + self.n_envs - 1) * self.max_steps
+        if self.learning_starts > most:
+            e.append(
+                f"--learning-starts={self.learning_starts}: more than the {most} transitions an agent can store "
+                f"((--episodes + --n-envs - 1) x --max-steps), so no update would ever run"
+            )
+        if self.run_name is not None:
+            p = Path(self.run_name)
+            if p.is_absolute() or ".." in p.parts or not p.parts:
+                e.append(f"--run-name={self.run_name!r}: must be a relative name inside --out (no '..', not absolute)")
+        return e
+
+    # --- derived values -------------------------------------------------------------------------------
+    @property
+    def sweep(self) -> dict[str, tuple]:
+        """The swept axes (more than one value) and their values, in `SWEEP_AXES` order."""
+        return {a: getattr(self, a) for a in SWEEP_AXES if getattr(self, a) is not None and len(getattr(self, a)) > 1}
+
+    def resolved_run_name(self, timestamp: str) -> str:
+        scenario = f"-{self.scenario}" if self.env == "lidar" else ""
+        return self.run_name or f"{self.env}{scenario}-{self.preset}-{timestamp}"
+
+    # --- serialisation --------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d = {"schema_version": SCHEMA_VERSION}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            d[f.name] = list(v) if isinstance(v, tuple) else v
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1)
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "config") -> "ExperimentConfig":
+        """From a flat mapping of fields (a `--config` file, `to_dict`), or a run folder's config.json."""
+        if not isinstance(d, dict):
+            raise ConfigError(f"{source}: must be a mapping of field names to values")
+        if "experiment" in d and isinstance(d["experiment"], dict):  # a run folder's config.json
+            d = d["experiment"]
+        d = dict(d)
+        version = d.pop("schema_version", SCHEMA_VERSION)
+        if not isinstance(version, int) or version > SCHEMA_VERSION:
+            raise ConfigError(f"{source}: schema_version {version!r} is newer than this version's {SCHEMA_VERSION}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"{source}: unknown field {unknown[0]!r} (fields: {', '.join(sorted(known))})")
+        return cls(**d)
+
+    @classmethod
+    def from_json(cls, text: str, source: str = "config") -> "ExperimentConfig":
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"{source}: not valid JSON ({e})") from None
+        return cls.from_dict(d, source)
+
+    def replace(self, **changes) -> "ExperimentConfig":
+        return dataclasses.replace(self, **changes)
+
+
+def _as_tuple(value: Any, spec: Spec) -> Any:
+    if isinstance(value, str):
+        value = [v.strip() for v in value.split(",")] if spec.kind is str else value
+    if isinstance(value, list | tuple):
+        return tuple(_as_scalar(v, spec) for v in value)
+    return (_as_scalar(value, spec),)
+
+
+def _as_scalar(v: Any, spec: Spec) -> Any:
+    # JSON and YAML give ints for whole floats ("lr: 1" is 1.0); a bool is never a number here.
+    if spec.kind is float and isinstance(v, int) and not isinstance(v, bool):
+        return float(v)
+    return v
+
+
+def load_config(run_dir: str | Path) -> ExperimentConfig:
+    """The config a run folder was started with (its config.json), for `run(..., resume=True)`."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise ConfigError(f"--resume: {path} not found (is --out / --run-name right?)")
+    return ExperimentConfig.from_json(path.read_text(), str(path))
+
+
+def load_file(path: str | Path) -> dict:
+    """A `--config` file's mapping: YAML for .yaml / .yml, else JSON."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"--config={path}: cannot read it ({e.strerror})") from None
+    if path.suffix.lower() in (".yaml", ".yml"):
+        import yaml
+
+        try:
+            d = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            raise ConfigError(f"--config={path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    else:
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"--config={path}: not valid JSON ({e})") from None
+    if not isinstance(d, dict):
+        raise ConfigError(f"--config={path}: must hold a mapping of field names to values")
+    return d
+
+
+# --- agents -------------------------------------------------------------------------------------------------
+def agent_labels(config: ExperimentConfig) -> list[dict]:
+    """One label per agent, in program order: swept values (outermost), variant, reward mode, seed."""
+    sweep = config.sweep
+    labels = []
+    for point in itertools.product(*sweep.values()):
+        swept = dict(zip(sweep, point, strict=True))
+        for v in config.variants:
+            modes = (PAPER_REWARD[v],) if config.reward_modes == ("paper",) else config.reward_modes
+            for m in modes:
+                for s in range(config.seed_start, config.seed_start + config.seeds):
+                    labels.append(dict(variant=v, reward_mode=m, seed=s, **swept))
+    return labels
+
+
+def agent_values(config: ExperimentConfig, label: dict) -> dict:
+    """Every sweep axis's value for the agent with this label (swept ones from the label, others fixed)."""
+    return {a: label[a] if a in label else (getattr(config, a) or (None,))[0] for a in SWEEP_AXES}
+
+
+def check_output(config: ExperimentConfig) -> None:
+    """--out must be a folder (or creatable) we may write in; checked before anything is computed."""
+    out = Path(config.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out={config.out}: is a file, not a folder")
+    probe = out
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ConfigError(f"--out={config.out}: {probe} is a file, not a folder")
+    # A real probe (a temporary file, removed at once): permission bits say nothing for root or on /proc.
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as e:
+        raise ConfigError(f"--out={config.out}: cannot write in {probe} ({e.strerror})") from None
+
+
+def run(config: ExperimentConfig, **options):
+    """Train and evaluate every agent of `config`, write the run folder, return a `runner.RunResult`.
+
+    Options (runtime, not part of the experiment): resume, overwrite, stop_after_chunks, compile_cache,
+    coordinator / num_processes / process_id (with `distributed`), command (recorded in the provenance).
+    See `sspdqn_jax.runner.run`."""
+    from sspdqn_jax import runner
+
+    return runner.run(config, **options)
+
+
+def preset_params(variant: str, is_weights: str = "tier"):
+    """The variant's ReplayParams; with is_weights="global" the variants that correct by IS (per, ss_per) use
+    each slot's true marginal probability instead of eq. (5)'s per-tier one (docs/replay.md); others unchanged."""
+    import jax.numpy as jnp
+
+    from sspdqn_jax import replay
+
+    rp = replay.PRESETS[variant]
+    if is_weights == "global" and int(rp.is_mode) != replay.IS_MODES["off"]:
+        rp = rp.replace(is_mode=jnp.full_like(rp.is_mode, replay.IS_MODES["global"]))
+    return rp

@@ -1,0 +1,555 @@
+"""`run(config)`: train, evaluate and report every agent of an `ExperimentConfig` as one compiled program.
+
+The steps, each a small function below: resolve the run folder (refusing what would lose data), build the
+agents (HParams and paired keys, padded and sharded over the devices), the chunk loop (progress, checkpoints,
+time limit, non-finite stop), greedy evaluation (plus Figure 3's paths on the grid), decision latency, and
+the files. With several processes every process runs all of it (the collectives need all of them); only
+process 0 writes, and every host read goes through `sharding.to_host`.
+"""
+
+import dataclasses
+import datetime
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from sspdqn_jax import experiment
+from sspdqn_jax.experiment import ConfigError, ExperimentConfig
+
+FINISHED_MARKER = "summary.json"  # written last (by the report): a run folder with it is a finished run
+
+
+class RunError(RuntimeError):
+    """The run cannot start or cannot go on (the folder exists, non-finite values, ...); one-line message."""
+
+
+class RunStopped(RunError):
+    """`stop_after_chunks` stopped the run, as an interruption would; `resume=True` continues it."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run; `message` says how to continue it."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+
+@dataclasses.dataclass(frozen=True)
+class RunResult:
+    run_dir: Path
+    summary: dict  # summary.json: groups (mean, std over seeds), Welch's tests, per_agent ({} off process 0)
+    agents: list[dict]  # one row per agent: its label and its statistics (summary["per_agent"])
+    config: ExperimentConfig  # as run: run_name and devices resolved
+    train_seconds: float  # training wall time, earlier sessions of a resumed run included
+    wrote: bool  # whether this process wrote the files (process 0)
+
+
+def user_cache_dir() -> Path:
+    """Where the persistent JAX compilation cache lives: $XDG_CACHE_HOME (or ~/.cache)/sspdqn-jax/jax-cache."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "sspdqn-jax" / "jax-cache"
+
+
+def enable_compile_cache(on: bool = True) -> None:
+    """Persistent compilation cache: a second run of the same config skips compiling. An explicit JAX setting
+    ($JAX_COMPILATION_CACHE_DIR or jax.config) wins over the default folder."""
+    import jax
+
+    if not on:
+        jax.config.update("jax_enable_compilation_cache", False)
+        return
+    if not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", str(user_cache_dir()))
+
+
+def init_distributed(coordinator=None, num_processes=None, process_id=None) -> None:
+    """jax.distributed.initialize from the arguments, else $JAX_COORDINATOR_ADDRESS / $JAX_NUM_PROCESSES /
+    $JAX_PROCESS_ID, else JAX's own cluster detection (SLURM, Open MPI, ...) for whatever is still unset."""
+    import jax
+
+    def env_int(name):
+        v = os.environ.get(name)
+        return int(v) if v not in (None, "") else None
+
+    jax.distributed.initialize(
+        coordinator_address=coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS") or None,
+        num_processes=num_processes if num_processes is not None else env_int("JAX_NUM_PROCESSES"),
+        process_id=process_id if process_id is not None else env_int("JAX_PROCESS_ID"),
+    )
+
+
+def run_folder_state(run_dir: Path) -> str:
+    """"absent", "empty" (no files, or a start killed before its first checkpoint: restartable as new),
+    "resumable" (has a checkpoint), "finished", or "foreign" (not a run folder)."""
+    if not run_dir.exists():
+        return "absent"
+    if not any(run_dir.iterdir()):
+        return "empty"
+    if not (run_dir / "config.json").exists():
+        return "foreign"
+    if (run_dir / FINISHED_MARKER).exists():
+        return "finished"
+    return "resumable" if _Checkpoints(run_dir / "checkpoints").latest_step() is not None else "empty"
+
+
+def _refusal(config: ExperimentConfig, run_dir: Path, resume: bool, overwrite: bool) -> str | None:
+    state = run_folder_state(run_dir)
+    if resume and overwrite:
+        return "--resume and --overwrite exclude each other"
+    if resume:
+        if state == "absent":
+            return f"--resume: {run_dir} does not exist"
+        if state == "foreign":
+            return f"--resume: {run_dir} is not a run folder (no config.json)"
+        if state == "finished":
+            return f"--resume: {run_dir} already finished (summary.json); --overwrite starts it again"
+        saved = experiment.load_config(run_dir)
+        # out / run_name may move with the folder, the progress bar is cosmetic and the process layout may change
+        # (the device count may not: it fixes the padding); anything else would make
+        # the continued run another experiment than its checkpoint.
+        mine = dataclasses.replace(
+            config, out=saved.out, run_name=saved.run_name, progress=saved.progress, distributed=saved.distributed
+        )
+        diff = [f.name for f in dataclasses.fields(saved) if getattr(mine, f.name) != getattr(saved, f.name)]
+        if diff:
+            return f"--resume: {experiment.flag(diff[0])} differs from the run's config.json (resume takes it from there)"
+        return None
+    if state == "foreign":
+        return f"{run_dir} exists and is not a run folder; pick another --run-name"
+    if state in ("resumable", "finished") and not overwrite:
+        return f"{run_dir} exists; pass --resume to continue it or --overwrite to replace it"
+    return None
+
+
+def run(
+    config: ExperimentConfig,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    stop_after_chunks: int | None = None,
+    compile_cache: bool = True,
+    coordinator: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+    command: list[str] | None = None,
+) -> RunResult:
+    """Train and evaluate every agent of `config`; write its run folder; return a `RunResult`.
+
+    resume: continue the run folder `config.out / config.run_name` from its last checkpoint to the same final
+    numbers (`config` must equal its config.json but for out, run_name and progress; without a checkpoint the
+    run starts over). overwrite: replace a finished or resumable run folder. stop_after_chunks: stop after N
+    chunks as an interruption would (raises `RunStopped`). compile_cache: the persistent JAX compilation cache
+    (`user_cache_dir()`). coordinator / num_processes / process_id: `jax.distributed` (with
+    `config.distributed`). command: recorded in config.json's provenance (default: sys.argv).
+    """
+    if not isinstance(config, ExperimentConfig):
+        raise TypeError("config must be an experiment.ExperimentConfig")
+    if stop_after_chunks is not None and (isinstance(stop_after_chunks, bool) or not isinstance(stop_after_chunks, int) or stop_after_chunks < 0):
+        raise ConfigError(f"--stop-after-chunks={stop_after_chunks!r}: not allowed; allowed: an integer >= 0")
+    if resume and not config.run_name:
+        raise ConfigError("--resume needs --run-name (the folder under --out to continue)")
+    experiment.check_output(config)
+    if config.distributed:
+        init_distributed(coordinator, num_processes, process_id)
+    enable_compile_cache(compile_cache)
+
+    import jax
+
+    from sspdqn_jax import sharding
+
+    if config.devices is not None and config.devices > jax.device_count():
+        raise ConfigError(
+            f"--devices={config.devices}: this machine has {jax.device_count()} (jax.device_count()); allowed: "
+            f"an integer in [1, {jax.device_count()}]"
+        )
+    # Every process must name the same folder: the default name's time stamp is process 0's.
+    stamp = sharding.agree(int(time.time())) if jax.process_count() > 1 else int(time.time())
+    run_name = config.resolved_run_name(datetime.datetime.fromtimestamp(stamp).strftime("%Y%m%d-%H%M%S"))
+    config = config.replace(run_name=run_name)
+    run_dir = Path(config.out) / run_name
+    refusal = _refusal(config, run_dir, resume, overwrite)
+    # All processes check before process 0 creates anything, and all stop if any of them refuses.
+    if sharding.any_process(refusal is not None):
+        raise RunError(refusal or f"another process refused to start {run_dir}; see its output")
+    try:
+        return _run(config, run_dir, resume, stop_after_chunks, command)
+    except KeyboardInterrupt:
+        has_ckpt = _Checkpoints(run_dir / "checkpoints").latest_step() is not None
+        how = (
+            f"`sspdqn-train --resume --out {config.out} --run-name {run_name}` continues from its last checkpoint"
+            if has_ckpt
+            else "no checkpoint yet: the same command starts it again"
+        )
+        raise RunInterrupted(f"interrupted; {how}") from None
+
+
+def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunks, command) -> RunResult:
+    import jax
+    import numpy as np
+
+    from sspdqn_jax import report, sharding, trainer
+    from sspdqn_jax.evaluate import decision_latency_ms, make_evaluate
+
+    main = sharding.is_main()
+    labels = experiment.agent_labels(config)
+    env, agents = build_agents(config, labels)
+    train_config = trainer.TrainConfig(
+        n_episodes=config.episodes,
+        batch_size=config.batch_size,
+        buffer_capacity=config.buffer,
+        learning_starts=config.learning_starts,
+        target_update_every=config.target_update,
+        n_envs=config.n_envs,
+        chunk_steps=config.chunk_steps,
+        eps_decay=config.eps_decay,
+    )
+    # Agents are split over the devices; padded agents (copies of the last) are dropped before any write.
+    mesh = sharding.make_mesh(config.devices)
+    config = config.replace(devices=mesh.size)
+    (hps, keys), n_real = sharding.pad_agents((agents.hparams, agents.keys), mesh.size)
+    hps, keys = sharding.shard_agents((hps, keys), mesh)
+    ckpts = _Checkpoints(run_dir / "checkpoints", keep=max(2, config.keep_checkpoints))
+    # Killed before its first checkpoint: start over (process 0's view decides, so every process agrees).
+    resume = sharding.agree(resume and ckpts.latest_step() is not None)
+
+    cfg_json = dict(
+        schema_version=experiment.SCHEMA_VERSION,
+        run_name=config.run_name,
+        experiment=config.to_dict(),
+        train_config=dataclasses.asdict(train_config),
+        provenance=provenance(command if command is not None else ["python", *sys.argv]),
+    )
+    if main:
+        if not resume and run_dir.exists():
+            shutil.rmtree(run_dir)  # _refusal allowed it: --overwrite, or a start that never checkpointed
+        run_dir.mkdir(parents=True, exist_ok=True)
+        _atomic_write_json(run_dir / "config.json", cfg_json)
+        _atomic_write_json(run_dir / "agents.json", labels)
+
+    tr = trainer.make_train(env, train_config, example_env_params=agents.example_env_params)
+    init = jax.jit(jax.vmap(tr.init))
+    chunk = jax.jit(jax.vmap(tr.run_chunk), donate_argnums=0)
+    state = init(hps, keys)
+    n_chunks, earlier_seconds = 0, 0.0
+    if resume:
+        state, extra = ckpts.restore(state)
+        state = sharding.shard_agents(state, mesh)
+        n_chunks, earlier_seconds = int(extra["n_chunks"]), float(extra["train_seconds"])
+    max_chunks = -(-config.episodes * config.max_steps // (config.chunk_steps * config.n_envs)) + 1
+
+    def host_metrics(st):
+        return sharding.unpad(sharding.to_host(st.metrics), n_real)
+
+    def save_metrics(m):
+        if main:
+            _atomic_savez(run_dir / "metrics.npz", **{k: np.asarray(v) for k, v in m.__dict__.items()})
+
+    bar = None
+    if config.progress and main:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(labels) * config.episodes, unit="ep", desc=f"{len(labels)} agents", dynamic_ncols=True)
+    t0 = last_ckpt = time.time()
+    cut_short = False
+    while n_chunks < max_chunks:
+        if stop_after_chunks is not None and n_chunks >= stop_after_chunks:
+            raise RunStopped(f"stopped after {n_chunks} chunks (--stop-after-chunks); --resume continues")
+        if sharding.to_host(trainer.is_done(state, hps, train_config)).all():
+            break
+        # At least one chunk, so there is a record; process 0's clock decides, so every process breaks together.
+        elapsed = earlier_seconds + time.time() - t0
+        if config.time_limit is not None and n_chunks > 0 and sharding.agree(elapsed >= config.time_limit):
+            cut_short = True
+            break
+        state = chunk(state, hps)
+        n_chunks += 1
+        m = host_metrics(state)
+        episodes = sharding.to_host(state.episode)  # a collective: every process, bar or not
+        if bar is not None:
+            recent = np.asarray(m.success)[np.asarray(m.written)]
+            bar.n = int(episodes[:n_real].sum())
+            bar.set_postfix(success=f"{recent[-50 * len(labels) :].mean() if recent.size else 0:.2f}")
+            bar.refresh()
+        # Process 0's clock decides, so every process joins the checkpoint's gather.
+        if sharding.agree(time.time() - last_ckpt >= config.checkpoint_seconds):
+            ckpts.save(n_chunks, state, dict(n_chunks=n_chunks, train_seconds=earlier_seconds + time.time() - t0))
+            last_ckpt = time.time()
+        save_metrics(m)
+        bad, at = sharding.to_host((state.nonfinite, state.nonfinite_at))
+        if bad[:n_real].any():
+            msgs = [
+                f"agent {i} ({_describe(labels[i])}): episode {at[i, 0]}, step {at[i, 1]}"
+                for i in np.nonzero(bad[:n_real])[0]
+            ]
+            raise RunError(f"non-finite loss or Q-values; metrics so far are in {run_dir}: " + "; ".join(msgs))
+    if bar is not None:
+        bar.close()
+    train_seconds = earlier_seconds + time.time() - t0
+    save_metrics(host_metrics(state))
+    n_updates = sharding.unpad(sharding.to_host(state.n_updates), n_real)
+
+    ev = evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate)
+    params, env_params0 = sharding.to_host((state.params, jax.tree.map(lambda x: x[:1], state.env_params)))
+    if not main:
+        # Everything left is host-side and written by process 0; wait for it so all processes end together.
+        sharding.barrier("experiment: process 0 wrote the results")
+        return RunResult(run_dir, {}, [], config, train_seconds, wrote=False)
+    if config.env == "grid":
+        ev.update(figure3_map(env, config, env_params0))
+    _atomic_savez(run_dir / "eval.npz", **ev)
+    # Planning time: one jitted greedy decision at batch 1, per variant (its first agent's network).
+    obs0, _ = env.reset(jax.random.key(0), agents.example_env_params)
+    latency = {}
+    for v in config.variants:
+        i = next(j for j, lab in enumerate(labels) if lab["variant"] == v)
+        one = jax.device_put(jax.tree.map(lambda x: x[i], params), jax.local_devices()[0])
+        latency[v] = decision_latency_ms(tr.network, one, obs0)
+    _atomic_write_json(run_dir / "latency.json", latency)
+    cfg_json.update(train_seconds=train_seconds, chunks=n_chunks)
+    if cut_short:
+        eps = sharding.to_host(state.episode)[:n_real]
+        cfg_json["cut_short"] = dict(
+            time_limit_s=config.time_limit, episodes_min=int(eps.min()), episodes_max=int(eps.max())
+        )
+    idle = [_describe(labels[i]) for i in np.nonzero(np.asarray(n_updates) == 0)[0]]
+    if idle:
+        cfg_json["no_updates"] = idle
+        print(
+            f"warning: {len(idle)} agent(s) made no gradient update (--learning-starts {config.learning_starts} "
+            f"never reached): {'; '.join(idle[:4])}{' ...' if len(idle) > 4 else ''}",
+            file=sys.stderr,
+        )
+    _atomic_write_json(run_dir / "config.json", cfg_json)
+    summary = report.make_report(run_dir, figures=config.figures)
+    if config.keep_checkpoints == 0:
+        ckpts.delete_all()
+    else:
+        ckpts.prune(config.keep_checkpoints)
+    sharding.barrier("experiment: process 0 wrote the results")
+    return RunResult(run_dir, summary, summary["per_agent"], config, train_seconds, wrote=True)
+
+
+def _describe(label: dict) -> str:
+    return ", ".join(f"{k} {v}" if k == "seed" else (str(v) if k in ("variant", "reward_mode") else f"{k}={v}") for k, v in label.items())
+
+
+@dataclasses.dataclass
+class Agents:
+    hparams: Any  # stacked trainer.HParams, one row per agent
+    keys: Any  # PRNG keys, one per agent
+    example_env_params: Any
+
+
+def build_agents(config: ExperimentConfig, labels: list[dict]):
+    """The env and every agent's HParams and key, in label order.
+
+    Common random numbers: agents that share a seed share network init, maps and exploration stream, so
+    comparisons across variants and sweep values are paired; different seeds differ in all three."""
+    import jax
+    import jax.numpy as jnp
+
+    from sspdqn_jax import trainer
+
+    env, params_for = make_env(config)
+    env_params = {}
+    hps = []
+    for lab in labels:
+        values = experiment.agent_values(config, lab)
+        env_key = (lab["reward_mode"], *(values[a] for a in experiment.ENV_AXES))
+        if env_key not in env_params:
+            env_params[env_key] = params_for(lab["reward_mode"], values)
+        rp = experiment.preset_params(lab["variant"], config.is_weights)
+        hps.append(trainer.make_hparams(rp, env_params[env_key], values["lr"], values["gamma"]))
+    keys = jax.random.wrap_key_data(jnp.stack([jax.random.key_data(jax.random.key(lab["seed"])) for lab in labels]))
+    return env, Agents(trainer.stack(hps), keys, next(iter(env_params.values())))
+
+
+def make_env(config: ExperimentConfig):
+    """The env and `params_for(reward_mode, sweep values)` -> its validated traced params."""
+    if config.env == "grid":
+        from envs.grid_world import GridWorld
+
+        env = GridWorld(size=config.grid_size)
+
+        def params_for(mode, v):
+            return env.make_params(
+                reward_mode=mode,
+                obstacle_density=v["density"],
+                fixed_map=config.fixed_map,
+                max_steps=config.max_steps,
+                egocentric=v["egocentric"],
+                r_goal=v["r_goal"],
+                r_collision=v["r_collision"],
+                lambda1=v["lambda1"],
+                lambda2=v["lambda2"],
+                theta_max=v["theta_max"],
+                c_step=v["c_step"],
+            )
+    else:
+        from envs.lidar_nav import LidarNav
+
+        env = LidarNav()
+
+        def params_for(mode, v):
+            return env.make_params(
+                reward_mode=mode,
+                scenario=config.scenario,
+                max_steps=config.max_steps,
+                r_goal=v["r_goal"],
+                r_collision=v["r_collision"],
+                lambda1=v["lambda1"],
+                lambda2=v["lambda2"],
+                theta_max_deg=v["theta_max"],
+                c_step=v["c_step"],
+            )
+
+    return env, params_for
+
+
+def evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate) -> dict:
+    """Greedy evaluation on the same test episodes for every agent (paired comparison), sharded like training
+    (padded agents included, dropped from the gathered results); on the grid also Figure 3's paths."""
+    import jax
+
+    from sspdqn_jax import sharding
+
+    evaluate = make_evaluate(env, tr.network, n_episodes=config.eval_episodes, max_steps=config.max_steps)
+    mesh_key = sharding.replicate(eval_key(config), mesh)
+    ev = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(state.params, state.env_params, mesh_key)
+    ev = sharding.unpad(sharding.to_host(ev), n_real)
+    if config.env == "grid":
+        # Figure 3: every agent's path on test map 0 (the same map for all agents of a seed).
+        ev1 = make_evaluate(env, tr.network, n_episodes=1, max_steps=config.max_steps, record_path=True)
+        p = jax.jit(jax.vmap(ev1, in_axes=(0, 0, None)))(state.params, state.env_params, mesh_key)
+        ev["path"] = sharding.unpad(sharding.to_host(p["path"]), n_real)[:, 0]
+    return ev
+
+
+def eval_key(config: ExperimentConfig):
+    import jax
+
+    return jax.random.key(10_000 + config.seed_start)
+
+
+def figure3_map(env, config, env_params0) -> dict:
+    import jax
+    import numpy as np
+
+    test_params = env.refresh_bank(jax.random.split(eval_key(config))[0], jax.tree.map(lambda x: x[0], env_params0))
+    _, s0 = env.reset_to(test_params, 0)
+    return dict(fig3_map=np.asarray(s0.obstacles), fig3_start=np.asarray(s0.pos), fig3_goal=np.asarray(s0.goal))
+
+
+# --- run I/O --------------------------------------------------------------------------------------------------
+def provenance(command: list[str]) -> dict:
+    import importlib.metadata
+    import subprocess
+
+    import jax
+
+    def git(*cmd):
+        try:
+            return subprocess.run(
+                ["git", *cmd], capture_output=True, text=True, timeout=10, cwd=Path(__file__).parent
+            ).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    versions = {}
+    for pkg in ("jax", "jaxlib", "flax", "optax", "chex", "mujoco", "mujoco-mjx", "numpy"):
+        try:
+            versions[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    d = jax.devices()[0]
+    return dict(
+        command=" ".join(command),
+        git_commit=(lambda h: h if len(h) == 40 else "unknown")(git("rev-parse", "HEAD")),
+        git_dirty=bool(git("status", "--porcelain", "--untracked-files=no")),
+        device=f"{d.platform}: {getattr(d, 'device_kind', '?')} x{jax.device_count()}",
+        processes=jax.process_count(),
+        date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        versions=versions,
+        python=sys.version.split()[0],
+    )
+
+
+def _atomic_write_json(path: Path, obj) -> None:
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=1, default=float)
+    os.replace(tmp, path)
+
+
+def _atomic_savez(dest: Path, **arrays) -> None:
+    import tempfile
+
+    import numpy as np
+
+    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.stem}.", suffix=".npz")
+    with os.fdopen(fd, "wb") as f:
+        np.savez(f, **arrays)
+    os.replace(tmp, dest)
+
+
+class _Checkpoints:
+    """Checkpoints as npz files of the flattened state gathered to the host (process 0 writes)."""
+
+    def __init__(self, directory: Path, keep: int = 2):
+        self.dir, self.keep = Path(directory), keep
+
+    def _steps(self) -> list[int]:
+        if not self.dir.is_dir():
+            return []
+        return sorted(int(p.stem.split("-")[1]) for p in self.dir.glob("state-*.npz"))
+
+    def latest_step(self) -> int | None:
+        steps = self._steps()
+        return steps[-1] if steps else None
+
+    def save(self, step: int, state, extra: dict) -> None:
+        import jax
+
+        from sspdqn_jax import sharding
+
+        host = jax.tree.leaves(sharding.to_host(state))  # PRNG keys as their raw data, re-wrapped on load
+        if sharding.is_main():
+            self.dir.mkdir(parents=True, exist_ok=True)
+            _atomic_savez(
+                self.dir / f"state-{step:08d}.npz", extra=json.dumps(extra), **{f"a{i}": x for i, x in enumerate(host)}
+            )
+            self.prune(self.keep)
+
+    def prune(self, keep: int) -> None:
+        for s in self._steps()[:-keep] if keep else self._steps():
+            (self.dir / f"state-{s:08d}.npz").unlink(missing_ok=True)
+
+    def delete_all(self) -> None:
+        from sspdqn_jax import sharding
+
+        if sharding.is_main() and self.dir.exists():
+            shutil.rmtree(self.dir)
+
+    def restore(self, template):
+        import jax
+        import jax.numpy as jnp
+        import numpy as np
+
+        ck = np.load(self.dir / f"state-{self.latest_step():08d}.npz")
+        tl, td = jax.tree.flatten(template)
+        if len(tl) != len(ck.files) - 1:
+            raise RunError(f"--resume: the checkpoint in {self.dir} does not match these settings")
+        leaves = [
+            jax.random.wrap_key_data(jnp.asarray(ck[f"a{i}"]))
+            if jnp.issubdtype(t.dtype, jax.dtypes.prng_key)
+            else jnp.asarray(ck[f"a{i}"], t.dtype)
+            for i, t in enumerate(tl)
+        ]
+        return jax.tree.unflatten(td, leaves), json.loads(str(ck["extra"]))
