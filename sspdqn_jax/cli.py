@@ -52,14 +52,30 @@ def _preset_values(name: str) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     presets = "; ".join(
-        f"'{p}': " + ", ".join(f"{flag(k)} {experiment._show(v)}" for k, v in d.items()) for p, d in PRESETS.items()
+        f"'{p}': " + ", ".join(f"{flag(k)} {experiment._show(v)}" for k, v in d.items())
+        for p, d in PRESETS.items()
     )
     p = _parser(PROG, DESCRIPTION)
     a = p.add_argument
     s = argparse.SUPPRESS  # only what the command line names reaches the namespace
-    a("--config", default=s, metavar="FILE", help="JSON or YAML mapping of fields to values; flags override it")
-    a("--print-config", action="store_true", default=s, help="print the resolved config (JSON, --config's format) and exit")
-    a("--preset", default=s, choices=tuple(PRESETS), help=f"where unset fields come from (default: small). {presets}")
+    a(
+        "--config",
+        default=s,
+        metavar="FILE",
+        help="JSON or YAML mapping of fields to values; flags override it",
+    )
+    a(
+        "--print-config",
+        action="store_true",
+        default=s,
+        help="print the resolved config (JSON, --config's format) and exit",
+    )
+    a(
+        "--preset",
+        default=s,
+        choices=tuple(PRESETS),
+        help=f"where unset fields come from (default: small). {presets}",
+    )
     for name, spec in SPECS.items():
         if name in ("preset", "figures", "progress"):
             continue
@@ -157,7 +173,10 @@ def parse(argv=None) -> tuple[ExperimentConfig, dict, bool]:
         coordinator=runtime.get("coordinator"),
         num_processes=_int_option(runtime, "num_processes", 1),
         process_id=_int_option(runtime, "process_id", 0),
-        command=[PROG if Path(sys.argv[0]).name != "train.py" else "python train.py", *(argv if argv is not None else sys.argv[1:])],
+        command=[
+            PROG if Path(sys.argv[0]).name != "train.py" else "python train.py",
+            *(argv if argv is not None else sys.argv[1:]),
+        ],
     )
     if options["resume"]:
         if options["overwrite"]:
@@ -172,7 +191,9 @@ def parse(argv=None) -> tuple[ExperimentConfig, dict, bool]:
             raise ConfigError("--resume needs --run-name (the folder under --out to continue)")
         out = fields.get("out", DEFAULTS["out"])
         config = experiment.load_config(Path(out) / fields["run_name"])
-        config = config.replace(**{k: v for k, v in fields.items() if k in ("out", "run_name", "progress", "distributed")})
+        config = config.replace(
+            **{k: v for k, v in fields.items() if k in ("out", "run_name", "progress", "distributed")}
+        )
         return config, options, print_config
     base = experiment.load_file(file) if file else {}
     base = {k: v for k, v in base.items() if k != "schema_version"}
@@ -220,7 +241,9 @@ def _run_errors():
 
 def report_main(argv=None) -> int:
     """`sspdqn-report RUN_DIR`: rewrite a run folder's summary, table and figures from its saved data."""
-    p = _parser("sspdqn-report", "Rewrite a run folder's summary.json, table.md and figures from its saved data.")
+    p = _parser(
+        "sspdqn-report", "Rewrite a run folder's summary.json, table.md and figures from its saved data."
+    )
     p.add_argument("run_dir", help="a run folder written by sspdqn-train")
     p.add_argument("--no-figures", action="store_true", help="tables only")
     try:

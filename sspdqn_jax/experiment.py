@@ -21,7 +21,6 @@ import dataclasses
 import itertools
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -94,7 +93,18 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 # Traced hyper-parameters that take a list: (learning rate, discount) per agent, and the env params they
 # reach (grid and lidar share the reward constants; density and egocentric are Grid World's).
-SWEEP_AXES = ("lr", "gamma", "density", "egocentric", "lambda1", "lambda2", "theta_max", "r_goal", "r_collision", "c_step")
+SWEEP_AXES = (
+    "lr",
+    "gamma",
+    "density",
+    "egocentric",
+    "lambda1",
+    "lambda2",
+    "theta_max",
+    "r_goal",
+    "r_collision",
+    "c_step",
+)
 ENV_AXES = SWEEP_AXES[2:]
 GRID_ONLY = ("grid_size", "density", "fixed_map", "egocentric")
 LIDAR_ONLY = ("scenario",)
@@ -225,7 +235,9 @@ SPECS: dict[str, Spec] = dict(
     r_collision=Spec(float, "reward on a collision", many=True),
     lambda1=Spec(float, "eq. (1) progress scale", lo=0.0, many=True),
     lambda2=Spec(float, "eq. (1) heading-change penalty", lo=0.0, many=True),
-    theta_max=Spec(float, "heading change (degrees) above which lambda2 applies", lo=0.0, hi=180.0, many=True),
+    theta_max=Spec(
+        float, "heading change (degrees) above which lambda2 applies", lo=0.0, hi=180.0, many=True
+    ),
     c_step=Spec(float, "per-step penalty", lo=0.0, many=True),
     n_envs=Spec(int, "envs per agent (1 = the paper's protocol)", lo=1),
     batch_size=Spec(int, "mini-batch size B (Table 2: 64)", lo=1),
@@ -255,9 +267,15 @@ SPECS: dict[str, Spec] = dict(
     figures=Spec(bool, "draw the figures"),
     progress=Spec(bool, "show a progress bar"),
     checkpoint_seconds=Spec(
-        float, "save a checkpoint after a chunk once this many seconds passed since the last (0 = every chunk)", lo=0.0
+        float,
+        "save a checkpoint after a chunk once this many seconds passed since the last (0 = every chunk)",
+        lo=0.0,
     ),
-    keep_checkpoints=Spec(int, "checkpoints left in the run folder after it finished (while running: the last 2)", lo=0),
+    keep_checkpoints=Spec(
+        int,
+        "checkpoints kept, the trained state's included; 0 = the last 2 while running and none once finished",
+        lo=0,
+    ),
     devices=Spec(int, "shard the agents over the first N devices", lo=1, nullable=True, none="all devices"),
     distributed=Spec(
         bool,
@@ -323,10 +341,17 @@ class ExperimentConfig:
         # The other env's options must stay unset: a grid flag with --env lidar would be silently ignored.
         for name in GRID_ONLY if env == "lidar" else LIDAR_ONLY if env == "grid" else ():
             if given[name] is not None:
-                raise ConfigError(f"{flag(name)} is a {'Grid World' if env == 'lidar' else 'lidar'} option; not with --env {env}")
+                raise ConfigError(
+                    f"{flag(name)} is a {'Grid World' if env == 'lidar' else 'lidar'} option; not with --env {env}"
+                )
         base = {**DEFAULTS, **PRESETS[self.preset]}
         for name, value in given.items():
-            if value is None and name in base and not (name in GRID_ONLY and env == "lidar") and not (name in LIDAR_ONLY and env == "grid"):
+            if (
+                value is None
+                and name in base
+                and not (name in GRID_ONLY and env == "lidar")
+                and not (name in LIDAR_ONLY and env == "grid")
+            ):
                 value = base[name]
             spec = SPECS.get(name)
             if spec is not None and spec.many and value is not None:
@@ -334,7 +359,9 @@ class ExperimentConfig:
             elif spec is not None and value is not None:
                 value = _as_scalar(value, spec)
             object.__setattr__(self, name, value)
-        errors = [e for name, spec in SPECS.items() if (e := spec.error(name, getattr(self, name))) is not None]
+        errors = [
+            e for name, spec in SPECS.items() if (e := spec.error(name, getattr(self, name))) is not None
+        ]
         errors += self._cross_errors() if not errors else []
         if errors:
             raise ConfigError("; ".join(errors))
@@ -342,7 +369,9 @@ class ExperimentConfig:
     def _cross_errors(self) -> list[str]:
         e = []
         if "paper" in self.reward_modes and len(self.reward_modes) > 1:
-            e.append(f"--reward-modes={_show(self.reward_modes)}: 'paper' stands alone; allowed: 'paper' or a comma list from sparse,shaped")
+            e.append(
+                f"--reward-modes={_show(self.reward_modes)}: 'paper' stands alone; allowed: 'paper' or a comma list from sparse,shaped"
+            )
         if self.buffer < self.batch_size:
             e.append(f"--buffer={self.buffer}: must be >= --batch-size ({self.batch_size})")
         if not self.batch_size <= self.learning_starts <= self.buffer:
@@ -360,14 +389,20 @@ class ExperimentConfig:
         if self.run_name is not None:
             p = Path(self.run_name)
             if p.is_absolute() or ".." in p.parts or not p.parts:
-                e.append(f"--run-name={self.run_name!r}: must be a relative name inside --out (no '..', not absolute)")
+                e.append(
+                    f"--run-name={self.run_name!r}: must be a relative name inside --out (no '..', not absolute)"
+                )
         return e
 
     # --- derived values -------------------------------------------------------------------------------
     @property
     def sweep(self) -> dict[str, tuple]:
         """The swept axes (more than one value) and their values, in `SWEEP_AXES` order."""
-        return {a: getattr(self, a) for a in SWEEP_AXES if getattr(self, a) is not None and len(getattr(self, a)) > 1}
+        return {
+            a: getattr(self, a)
+            for a in SWEEP_AXES
+            if getattr(self, a) is not None and len(getattr(self, a)) > 1
+        }
 
     def resolved_run_name(self, timestamp: str) -> str:
         scenario = f"-{self.scenario}" if self.env == "lidar" else ""
@@ -394,7 +429,9 @@ class ExperimentConfig:
         d = dict(d)
         version = d.pop("schema_version", SCHEMA_VERSION)
         if not isinstance(version, int) or version > SCHEMA_VERSION:
-            raise ConfigError(f"{source}: schema_version {version!r} is newer than this version's {SCHEMA_VERSION}")
+            raise ConfigError(
+                f"{source}: schema_version {version!r} is newer than this version's {SCHEMA_VERSION}"
+            )
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:

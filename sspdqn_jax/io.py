@@ -105,7 +105,7 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=1, default=_json_default) + "\n")
 
 
-def atomic_savez(path: str | os.PathLike, **arrays) -> None:
+def atomic_savez(path: str | os.PathLike, /, **arrays) -> None:
     """`numpy.savez` to `path` exactly (no ".npz" is appended), atomically."""
     import numpy as np
 

@@ -101,10 +101,30 @@ METRICS = (
 TESTED = ("success_rate", "path_length", "convergence_episode", "final_return")
 
 
+LABEL_KEYS = ("variant", "reward_mode", "seed")
+
+
+def sweep_keys(agents: list[dict]) -> list[str]:
+    """The swept hyper-parameters a run's labels carry (beyond variant, reward mode and seed), in label order."""
+    return [k for k in (agents[0] if agents else {}) if k not in LABEL_KEYS]
+
+
+def sweep_point(label: dict, keys: list[str]) -> tuple:
+    return tuple(label[k] for k in keys)
+
+
+def sweep_text(point: tuple, keys: list[str]) -> str:
+    return ", ".join(
+        f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in zip(keys, point, strict=True)
+    )
+
+
 def group(rows: list[dict]) -> dict:
+    """Rows by (variant, reward mode, sweep point): seeds are the only thing pooled."""
+    keys = sweep_keys(rows)
     g = defaultdict(list)
     for r in rows:
-        g[(r["variant"], r["reward_mode"])].append(r)
+        g[(r["variant"], r["reward_mode"], *sweep_point(r, keys))].append(r)
     return g
 
 
@@ -114,9 +134,12 @@ def _vals(rs, key):
 
 def summarize(rows: list[dict]) -> dict:
     g = group(rows)
-    summary = {"groups": [], "welch": []}
-    for (variant, mode), rs in sorted(g.items(), key=lambda kv: (VARIANT_ORDER.index(kv[0][0]), kv[0][1])):
-        entry = {"variant": variant, "reward_mode": mode, "seeds": [r["seed"] for r in rs]}
+    keys = sweep_keys(rows)
+    summary = {"groups": [], "welch": [], "sweep": keys}
+    order = lambda k: (k[2:], VARIANT_ORDER.index(k[0]), k[1])
+    for (variant, mode, *point), rs in sorted(g.items(), key=lambda kv: order(kv[0])):
+        entry = {"variant": variant, "reward_mode": mode, **dict(zip(keys, point, strict=True))}
+        entry["seeds"] = [r["seed"] for r in rs]
         for key, _, _ in METRICS:
             v = _vals(rs, key)
             f = v[np.isfinite(v)]
@@ -128,18 +151,21 @@ def summarize(rows: list[dict]) -> dict:
         summary["groups"].append(entry)
     # Welch's t-test of ss_per against each baseline: same reward mode (the fair comparison) and the paper's
     # assignment (ss_per shaped vs baselines sparse).
-    for base in ("per", "ss", "dqn"):
+    # At each sweep point separately.
+    points = sorted({tuple(k[2:]) for k in g})
+    for point, base in ((pt, b) for pt in points for b in ("per", "ss", "dqn")):
         pairs = [(m, m, "same reward") for m in ("sparse", "shaped")] + [
             ("shaped", "sparse", "paper assignment")
         ]
         for m_full, m_base, kind in pairs:
-            a, b = g.get(("ss_per", m_full)), g.get((base, m_base))
+            a, b = g.get(("ss_per", m_full, *point)), g.get((base, m_base, *point))
             if not a or not b:
                 continue
             for key in TESTED:
                 t, p = ev.welch_t(_vals(a, key), _vals(b, key))
                 summary["welch"].append(
                     dict(
+                        **dict(zip(keys, point, strict=True)),
                         baseline=base,
                         ss_per_reward=m_full,
                         baseline_reward=m_base,
@@ -181,20 +207,27 @@ def table_markdown(summary: dict, config: dict) -> str:
         ]
     lines.append("Mean ± std over seeds (n in the seeds column). Convergence: docs/paper-notes.md.")
     lines.append("")
-    head = ["Variant", "Reward", "Seeds"] + [name for _, name, _ in METRICS]
+    keys = summary.get("sweep", [])
+    head = ["Variant", "Reward", *keys, "Seeds"] + [name for _, name, _ in METRICS]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "---|" * len(head))
     for e in summary["groups"]:
-        cells = [VARIANT_NAMES.get(e["variant"], e["variant"]), e["reward_mode"], str(len(e["seeds"]))]
+        cells = [VARIANT_NAMES.get(e["variant"], e["variant"]), e["reward_mode"]]
+        cells += [f"{e[k]:g}" if isinstance(e[k], float) else str(e[k]) for k in keys] + [
+            str(len(e["seeds"]))
+        ]
         cells += [_fmt(e[key], scale) for key, _, scale in METRICS]
         lines.append("| " + " | ".join(cells) + " |")
     if summary["welch"]:
         lines += ["", "## Welch's two-tailed t-test: SS-PER-DQN vs each baseline", ""]
-        lines.append("| Baseline | Comparison | SS-PER reward | Baseline reward | Metric | t | p |")
-        lines.append("|---|---|---|---|---|---|---|")
+        lines.append("| " + "".join(f"{k} | " for k in keys) + "Baseline | Comparison | SS-PER reward | Baseline "
+                     "reward | Metric | t | p |")  # fmt: skip
+        lines.append("|" + "---|" * (7 + len(keys)))
         for w in summary["welch"]:
             lines.append(
-                f"| {w['baseline']} | {w['comparison']} | {w['ss_per_reward']} | {w['baseline_reward']} | "
+                "| "
+                + "".join(f"{w[k]:g} | " if isinstance(w[k], float) else f"{w[k]} | " for k in keys)
+                + f"{w['baseline']} | {w['comparison']} | {w['ss_per_reward']} | {w['baseline_reward']} | "
                 f"{w['metric']} | {w['t']:.3g} | {w['p']:.3g} |"
             )
     return "\n".join(lines) + "\n"
@@ -214,11 +247,20 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
     # Figure 1: learning curves, 20-episode smoothing, mean +- std over seeds; one column per reward mode,
     # return (top) and training success rate (bottom).
     fig, axes = plt.subplots(2, len(modes), figsize=(6 * len(modes), 7), squeeze=False)
+    # With a sweep, one curve per (variant, sweep point): line style by variant, colour by sweep point.
+    keys = sweep_keys(agents)
+    points = sorted({sweep_point(a, keys) for a in agents})
     for c, mode in enumerate(modes):
-        for v in variants:
-            idx = [i for i, a in enumerate(agents) if a["variant"] == v and a["reward_mode"] == mode]
+        for (j, point), v in ((jp, v) for jp in enumerate(points) for v in variants):
+            idx = [
+                i
+                for i, a in enumerate(agents)
+                if a["variant"] == v and a["reward_mode"] == mode and sweep_point(a, keys) == point
+            ]
             if not idx:
                 continue
+            style = dict(STYLE[v], color=f"C{j % 10}") if keys else STYLE[v]
+            label = VARIANT_NAMES[v] + (f" ({sweep_text(point, keys)})" if keys else "")
             for r, field in enumerate(("ret", "success")):
                 n = int(min(m["written"][i].sum() for i in idx))
                 if n == 0:
@@ -227,8 +269,8 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
                 mu, sd = curves.mean(0), curves.std(0)
                 x = np.arange(1, n + 1)
                 ax = axes[r, c]
-                ax.plot(x, mu, label=VARIANT_NAMES[v], **STYLE[v])
-                ax.fill_between(x, mu - sd, mu + sd, color=STYLE[v]["color"], alpha=0.15)
+                ax.plot(x, mu, label=label, **style)
+                ax.fill_between(x, mu - sd, mu + sd, color=style["color"], alpha=0.15)
         axes[0, c].set_title(f"{mode} reward")
         axes[0, c].set_ylabel("episode return (20-ep MA)")
         axes[1, c].set_ylabel("training success (20-ep MA)")
@@ -241,10 +283,11 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
 
     # Figure 2: success rate, path length, planning time bars.
     g = group(rows)
-    keys = [k for k in sorted(g, key=lambda k: (VARIANT_ORDER.index(k[0]), k[1]))]
+    sweep = sweep_keys(rows)
+    keys = [k for k in sorted(g, key=lambda k: (k[2:], VARIANT_ORDER.index(k[0]), k[1]))]
     if keys and "success_rate" in rows[0]:
         fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-        labels = [f"{k[0]}\n{k[1]}" for k in keys]
+        labels = [f"{k[0]}\n{k[1]}" + (f"\n{sweep_text(k[2:], sweep)}" if sweep else "") for k in keys]
         for ax, (key, name, scale) in zip(
             axes,
             [
@@ -307,7 +350,7 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
             yerr=[np.nanstd(early), np.nanstd(late)],
             color=STYLE[k[0]]["color"],
             capsize=2,
-            label=f"{VARIANT_NAMES[k[0]]} ({k[1]})",
+            label=f"{VARIANT_NAMES[k[0]]} ({', '.join([k[1], sweep_text(k[2:], sweep)] if sweep else [k[1]])})",
             hatch="" if k[1] == "shaped" else "//",
         )
     ax.set_xticks(np.arange(2) + width * (len(keys) - 1) / 2, ["early (first 40%)", "late (last 60%)"])

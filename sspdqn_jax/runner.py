@@ -9,7 +9,6 @@ process 0 writes, and every host read goes through `sharding.to_host`.
 
 import dataclasses
 import datetime
-import json
 import os
 import shutil
 import sys
@@ -17,7 +16,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sspdqn_jax import experiment
+from sspdqn_jax import experiment, io
+from sspdqn_jax.checkpoint import Checkpointer, CheckpointMismatch
 from sspdqn_jax.experiment import ConfigError, ExperimentConfig
 
 FINISHED_MARKER = "summary.json"  # written last (by the report): a run folder with it is a finished run
@@ -84,7 +84,7 @@ def init_distributed(coordinator=None, num_processes=None, process_id=None) -> N
 
 
 def run_folder_state(run_dir: Path) -> str:
-    """"absent", "empty" (no files, or a start killed before its first checkpoint: restartable as new),
+    """ "absent", "empty" (no files, or a start killed before its first checkpoint: restartable as new),
     "resumable" (has a checkpoint), "finished", or "foreign" (not a run folder)."""
     if not run_dir.exists():
         return "absent"
@@ -94,7 +94,12 @@ def run_folder_state(run_dir: Path) -> str:
         return "foreign"
     if (run_dir / FINISHED_MARKER).exists():
         return "finished"
-    return "resumable" if _Checkpoints(run_dir / "checkpoints").latest_step() is not None else "empty"
+    return "resumable" if _latest_checkpoint(run_dir) is not None else "empty"
+
+
+def _latest_checkpoint(run_dir: Path) -> int | None:
+    with Checkpointer(run_dir / "checkpoints") as c:
+        return c.latest_step()
 
 
 def _refusal(config: ExperimentConfig, run_dir: Path, resume: bool, overwrite: bool) -> str | None:
@@ -113,7 +118,11 @@ def _refusal(config: ExperimentConfig, run_dir: Path, resume: bool, overwrite: b
         # (the device count may not: it fixes the padding); anything else would make
         # the continued run another experiment than its checkpoint.
         mine = dataclasses.replace(
-            config, out=saved.out, run_name=saved.run_name, progress=saved.progress, distributed=saved.distributed
+            config,
+            out=saved.out,
+            run_name=saved.run_name,
+            progress=saved.progress,
+            distributed=saved.distributed,
         )
         diff = [f.name for f in dataclasses.fields(saved) if getattr(mine, f.name) != getattr(saved, f.name)]
         if diff:
@@ -149,7 +158,9 @@ def run(
     """
     if not isinstance(config, ExperimentConfig):
         raise TypeError("config must be an experiment.ExperimentConfig")
-    if stop_after_chunks is not None and (isinstance(stop_after_chunks, bool) or not isinstance(stop_after_chunks, int) or stop_after_chunks < 0):
+    if stop_after_chunks is not None and (
+        isinstance(stop_after_chunks, bool) or not isinstance(stop_after_chunks, int) or stop_after_chunks < 0
+    ):
         raise ConfigError(f"--stop-after-chunks={stop_after_chunks!r}: not allowed; allowed: an integer >= 0")
     if resume and not config.run_name:
         raise ConfigError("--resume needs --run-name (the folder under --out to continue)")
@@ -179,7 +190,7 @@ def run(
     try:
         return _run(config, run_dir, resume, stop_after_chunks, command)
     except KeyboardInterrupt:
-        has_ckpt = _Checkpoints(run_dir / "checkpoints").latest_step() is not None
+        has_ckpt = _latest_checkpoint(run_dir) is not None
         how = (
             f"`sspdqn-train --resume --out {config.out} --run-name {run_name}` continues from its last checkpoint"
             if has_ckpt
@@ -213,32 +224,36 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
     config = config.replace(devices=mesh.size)
     (hps, keys), n_real = sharding.pad_agents((agents.hparams, agents.keys), mesh.size)
     hps, keys = sharding.shard_agents((hps, keys), mesh)
-    ckpts = _Checkpoints(run_dir / "checkpoints", keep=max(2, config.keep_checkpoints))
     # Killed before its first checkpoint: start over (process 0's view decides, so every process agrees).
-    resume = sharding.agree(resume and ckpts.latest_step() is not None)
+    resume = sharding.agree(resume and _latest_checkpoint(run_dir) is not None)
 
     cfg_json = dict(
         schema_version=experiment.SCHEMA_VERSION,
         run_name=config.run_name,
         experiment=config.to_dict(),
         train_config=dataclasses.asdict(train_config),
-        provenance=provenance(command if command is not None else ["python", *sys.argv]),
+        provenance=io.provenance(command if command is not None else ["python", *sys.argv]),
     )
     if main:
         if not resume and run_dir.exists():
             shutil.rmtree(run_dir)  # _refusal allowed it: --overwrite, or a start that never checkpointed
         run_dir.mkdir(parents=True, exist_ok=True)
-        _atomic_write_json(run_dir / "config.json", cfg_json)
-        _atomic_write_json(run_dir / "agents.json", labels)
+        io.remove_orphan_temps(run_dir)  # left by writes a kill interrupted
+        io.atomic_write_json(run_dir / "config.json", cfg_json)
+        io.atomic_write_json(run_dir / "agents.json", labels)
 
+    # The last two while running (a kill during a save leaves the one before), or as many as asked to keep.
+    ckpts = Checkpointer(run_dir / "checkpoints", keep=config.keep_checkpoints or 2)
     tr = trainer.make_train(env, train_config, example_env_params=agents.example_env_params)
     init = jax.jit(jax.vmap(tr.init))
     chunk = jax.jit(jax.vmap(tr.run_chunk), donate_argnums=0)
     state = init(hps, keys)
     n_chunks, earlier_seconds = 0, 0.0
     if resume:
-        state, extra = ckpts.restore(state)
-        state = sharding.shard_agents(state, mesh)
+        try:
+            state, extra = ckpts.restore(state)  # placed like the template: sharded over the mesh
+        except CheckpointMismatch as e:
+            raise RunError(f"--resume: {e}") from None
         n_chunks, earlier_seconds = int(extra["n_chunks"]), float(extra["train_seconds"])
     max_chunks = -(-config.episodes * config.max_steps // (config.chunk_steps * config.n_envs)) + 1
 
@@ -247,13 +262,15 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
 
     def save_metrics(m):
         if main:
-            _atomic_savez(run_dir / "metrics.npz", **{k: np.asarray(v) for k, v in m.__dict__.items()})
+            io.atomic_savez(run_dir / "metrics.npz", **{k: np.asarray(v) for k, v in m.__dict__.items()})
 
     bar = None
     if config.progress and main:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(labels) * config.episodes, unit="ep", desc=f"{len(labels)} agents", dynamic_ncols=True)
+        bar = tqdm(
+            total=len(labels) * config.episodes, unit="ep", desc=f"{len(labels)} agents", dynamic_ncols=True
+        )
     t0 = last_ckpt = time.time()
     cut_short = False
     while n_chunks < max_chunks:
@@ -277,7 +294,9 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
             bar.refresh()
         # Process 0's clock decides, so every process joins the checkpoint's gather.
         if sharding.agree(time.time() - last_ckpt >= config.checkpoint_seconds):
-            ckpts.save(n_chunks, state, dict(n_chunks=n_chunks, train_seconds=earlier_seconds + time.time() - t0))
+            ckpts.save(
+                n_chunks, state, dict(n_chunks=n_chunks, train_seconds=earlier_seconds + time.time() - t0)
+            )
             last_ckpt = time.time()
         save_metrics(m)
         bad, at = sharding.to_host((state.nonfinite, state.nonfinite_at))
@@ -286,22 +305,27 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
                 f"agent {i} ({_describe(labels[i])}): episode {at[i, 0]}, step {at[i, 1]}"
                 for i in np.nonzero(bad[:n_real])[0]
             ]
-            raise RunError(f"non-finite loss or Q-values; metrics so far are in {run_dir}: " + "; ".join(msgs))
+            raise RunError(
+                f"non-finite loss or Q-values; metrics so far are in {run_dir}: " + "; ".join(msgs)
+            )
     if bar is not None:
         bar.close()
     train_seconds = earlier_seconds + time.time() - t0
     save_metrics(host_metrics(state))
+    if config.keep_checkpoints and ckpts.latest_step() != n_chunks:  # the trained state, when it is wanted
+        ckpts.save(n_chunks, state, dict(n_chunks=n_chunks, train_seconds=train_seconds))
     n_updates = sharding.unpad(sharding.to_host(state.n_updates), n_real)
 
     ev = evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate)
     params, env_params0 = sharding.to_host((state.params, jax.tree.map(lambda x: x[:1], state.env_params)))
     if not main:
         # Everything left is host-side and written by process 0; wait for it so all processes end together.
+        ckpts.close()
         sharding.barrier("experiment: process 0 wrote the results")
         return RunResult(run_dir, {}, [], config, train_seconds, wrote=False)
     if config.env == "grid":
         ev.update(figure3_map(env, config, env_params0))
-    _atomic_savez(run_dir / "eval.npz", **ev)
+    io.atomic_savez(run_dir / "eval.npz", **ev)
     # Planning time: one jitted greedy decision at batch 1, per variant (its first agent's network).
     obs0, _ = env.reset(jax.random.key(0), agents.example_env_params)
     latency = {}
@@ -309,7 +333,7 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         i = next(j for j, lab in enumerate(labels) if lab["variant"] == v)
         one = jax.device_put(jax.tree.map(lambda x: x[i], params), jax.local_devices()[0])
         latency[v] = decision_latency_ms(tr.network, one, obs0)
-    _atomic_write_json(run_dir / "latency.json", latency)
+    io.atomic_write_json(run_dir / "latency.json", latency)
     cfg_json.update(train_seconds=train_seconds, chunks=n_chunks)
     if cut_short:
         eps = sharding.to_host(state.episode)[:n_real]
@@ -324,18 +348,20 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
             f"never reached): {'; '.join(idle[:4])}{' ...' if len(idle) > 4 else ''}",
             file=sys.stderr,
         )
-    _atomic_write_json(run_dir / "config.json", cfg_json)
+    io.atomic_write_json(run_dir / "config.json", cfg_json)
     summary = report.make_report(run_dir, figures=config.figures)
     if config.keep_checkpoints == 0:
         ckpts.delete_all()
-    else:
-        ckpts.prune(config.keep_checkpoints)
+    ckpts.close()
     sharding.barrier("experiment: process 0 wrote the results")
     return RunResult(run_dir, summary, summary["per_agent"], config, train_seconds, wrote=True)
 
 
 def _describe(label: dict) -> str:
-    return ", ".join(f"{k} {v}" if k == "seed" else (str(v) if k in ("variant", "reward_mode") else f"{k}={v}") for k, v in label.items())
+    return ", ".join(
+        f"{k} {v}" if k == "seed" else (str(v) if k in ("variant", "reward_mode") else f"{k}={v}")
+        for k, v in label.items()
+    )
 
 
 @dataclasses.dataclass
@@ -365,7 +391,9 @@ def build_agents(config: ExperimentConfig, labels: list[dict]):
             env_params[env_key] = params_for(lab["reward_mode"], values)
         rp = experiment.preset_params(lab["variant"], config.is_weights)
         hps.append(trainer.make_hparams(rp, env_params[env_key], values["lr"], values["gamma"]))
-    keys = jax.random.wrap_key_data(jnp.stack([jax.random.key_data(jax.random.key(lab["seed"])) for lab in labels]))
+    keys = jax.random.wrap_key_data(
+        jnp.stack([jax.random.key_data(jax.random.key(lab["seed"])) for lab in labels])
+    )
     return env, Agents(trainer.stack(hps), keys, next(iter(env_params.values())))
 
 
@@ -440,116 +468,10 @@ def figure3_map(env, config, env_params0) -> dict:
     import jax
     import numpy as np
 
-    test_params = env.refresh_bank(jax.random.split(eval_key(config))[0], jax.tree.map(lambda x: x[0], env_params0))
-    _, s0 = env.reset_to(test_params, 0)
-    return dict(fig3_map=np.asarray(s0.obstacles), fig3_start=np.asarray(s0.pos), fig3_goal=np.asarray(s0.goal))
-
-
-# --- run I/O --------------------------------------------------------------------------------------------------
-def provenance(command: list[str]) -> dict:
-    import importlib.metadata
-    import subprocess
-
-    import jax
-
-    def git(*cmd):
-        try:
-            return subprocess.run(
-                ["git", *cmd], capture_output=True, text=True, timeout=10, cwd=Path(__file__).parent
-            ).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            return ""
-
-    versions = {}
-    for pkg in ("jax", "jaxlib", "flax", "optax", "chex", "mujoco", "mujoco-mjx", "numpy"):
-        try:
-            versions[pkg] = importlib.metadata.version(pkg)
-        except importlib.metadata.PackageNotFoundError:
-            pass
-    d = jax.devices()[0]
-    return dict(
-        command=" ".join(command),
-        git_commit=(lambda h: h if len(h) == 40 else "unknown")(git("rev-parse", "HEAD")),
-        git_dirty=bool(git("status", "--porcelain", "--untracked-files=no")),
-        device=f"{d.platform}: {getattr(d, 'device_kind', '?')} x{jax.device_count()}",
-        processes=jax.process_count(),
-        date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        versions=versions,
-        python=sys.version.split()[0],
+    test_params = env.refresh_bank(
+        jax.random.split(eval_key(config))[0], jax.tree.map(lambda x: x[0], env_params0)
     )
-
-
-def _atomic_write_json(path: Path, obj) -> None:
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=1, default=float)
-    os.replace(tmp, path)
-
-
-def _atomic_savez(dest: Path, **arrays) -> None:
-    import tempfile
-
-    import numpy as np
-
-    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.stem}.", suffix=".npz")
-    with os.fdopen(fd, "wb") as f:
-        np.savez(f, **arrays)
-    os.replace(tmp, dest)
-
-
-class _Checkpoints:
-    """Checkpoints as npz files of the flattened state gathered to the host (process 0 writes)."""
-
-    def __init__(self, directory: Path, keep: int = 2):
-        self.dir, self.keep = Path(directory), keep
-
-    def _steps(self) -> list[int]:
-        if not self.dir.is_dir():
-            return []
-        return sorted(int(p.stem.split("-")[1]) for p in self.dir.glob("state-*.npz"))
-
-    def latest_step(self) -> int | None:
-        steps = self._steps()
-        return steps[-1] if steps else None
-
-    def save(self, step: int, state, extra: dict) -> None:
-        import jax
-
-        from sspdqn_jax import sharding
-
-        host = jax.tree.leaves(sharding.to_host(state))  # PRNG keys as their raw data, re-wrapped on load
-        if sharding.is_main():
-            self.dir.mkdir(parents=True, exist_ok=True)
-            _atomic_savez(
-                self.dir / f"state-{step:08d}.npz", extra=json.dumps(extra), **{f"a{i}": x for i, x in enumerate(host)}
-            )
-            self.prune(self.keep)
-
-    def prune(self, keep: int) -> None:
-        for s in self._steps()[:-keep] if keep else self._steps():
-            (self.dir / f"state-{s:08d}.npz").unlink(missing_ok=True)
-
-    def delete_all(self) -> None:
-        from sspdqn_jax import sharding
-
-        if sharding.is_main() and self.dir.exists():
-            shutil.rmtree(self.dir)
-
-    def restore(self, template):
-        import jax
-        import jax.numpy as jnp
-        import numpy as np
-
-        ck = np.load(self.dir / f"state-{self.latest_step():08d}.npz")
-        tl, td = jax.tree.flatten(template)
-        if len(tl) != len(ck.files) - 1:
-            raise RunError(f"--resume: the checkpoint in {self.dir} does not match these settings")
-        leaves = [
-            jax.random.wrap_key_data(jnp.asarray(ck[f"a{i}"]))
-            if jnp.issubdtype(t.dtype, jax.dtypes.prng_key)
-            else jnp.asarray(ck[f"a{i}"], t.dtype)
-            for i, t in enumerate(tl)
-        ]
-        return jax.tree.unflatten(td, leaves), json.loads(str(ck["extra"]))
+    _, s0 = env.reset_to(test_params, 0)
+    return dict(
+        fig3_map=np.asarray(s0.obstacles), fig3_start=np.asarray(s0.pos), fig3_goal=np.asarray(s0.goal)
+    )

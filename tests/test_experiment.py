@@ -1,0 +1,122 @@
+"""experiment.ExperimentConfig (validation, presets, sweeps, JSON / YAML) and experiment.run from Python."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sspdqn_jax import cli, experiment
+from sspdqn_jax.experiment import ConfigError, ExperimentConfig
+
+# The program test_cli.py's TINY command line builds (4 agents), so the compilation cache serves it.
+TINY = dict(
+    grid_size=5, density=0.1, episodes=20, max_steps=15, seeds=1, variants=("dqn", "ss_per"), lr=(1e-3, 3e-4),
+    eval_episodes=8, chunk_steps=25, learning_starts=64, buffer=256, batch_size=16, progress=False,
+    checkpoint_seconds=0, figures=False,
+)  # fmt: skip
+
+
+def test_tiny_sweep_from_python(tmp_path):
+    result = experiment.run(ExperimentConfig(**TINY, out=str(tmp_path), run_name="py"))
+    assert result.run_dir == tmp_path / "py" and result.wrote and result.train_seconds > 0
+    labels = json.loads((result.run_dir / "agents.json").read_text())
+    assert [(a["lr"], a["variant"]) for a in labels] == [
+        (1e-3, "dqn"), (1e-3, "ss_per"), (3e-4, "dqn"), (3e-4, "ss_per")
+    ]  # fmt: skip
+    assert [(r["lr"], r["variant"]) for r in result.agents] == [(a["lr"], a["variant"]) for a in labels]
+    # The summary keeps the two learning rates apart: one group per (variant, reward mode, lr).
+    groups = {(g["variant"], g["reward_mode"], g["lr"]) for g in result.summary["groups"]}
+    assert len(groups) == 4
+    m = np.load(result.run_dir / "metrics.npz")
+    assert m["written"].all() and m["ret"].shape == (4, 20)
+    assert result.config.devices == 1 and result.config.run_name == "py"
+    assert experiment.load_config(result.run_dir) == result.config
+
+
+def test_sweep_resolves_to_16_labelled_agents_in_one_program():
+    config, _, _ = cli.parse(
+        ["--lr", "1e-3,3e-4", "--gamma", "0.99,0.95", "--variants", "dqn,ss_per", "--seeds", "2"]
+    )
+    labels = experiment.agent_labels(config)
+    assert len(labels) == 16
+    keys = {(a["lr"], a["gamma"], a["variant"], a["reward_mode"], a["seed"]) for a in labels}
+    assert len(keys) == 16, "every agent is told apart by its swept values"
+    assert {a["reward_mode"] for a in labels if a["variant"] == "ss_per"} == {
+        "shaped"
+    }  # the paper's assignment
+    assert set(experiment.agent_labels(config.replace(lr=(1e-3,)))[0]) == {
+        "variant",
+        "reward_mode",
+        "seed",
+        "gamma",
+    }
+
+
+def test_sweep_values_reach_the_stacked_hparams():
+    from sspdqn_jax import runner
+
+    config = ExperimentConfig(grid_size=5, episodes=2, max_steps=50, learning_starts=64, buffer=256,
+                              batch_size=16, lambda2=(0.5, 0.0), gamma=(0.99, 0.9), variants=("ss_per",), seeds=1)  # fmt: skip
+    labels = experiment.agent_labels(config)
+    _, agents = runner.build_agents(config, labels)
+    np.testing.assert_allclose(np.asarray(agents.hparams.gamma), [a["gamma"] for a in labels])
+    np.testing.assert_allclose(np.asarray(agents.hparams.env.lambda2), [a["lambda2"] for a in labels])
+    assert np.asarray(agents.hparams.lr).shape == (4,)
+
+
+def test_presets_fill_unset_fields_and_flags_win():
+    paper = ExperimentConfig(preset="paper")
+    assert paper.variants == experiment.VARIANTS and paper.episodes == 1000 and paper.grid_size == 20
+    assert ExperimentConfig(preset="paper", episodes=7).episodes == 7
+    lidar = ExperimentConfig(preset="paper", env="lidar")
+    assert lidar.grid_size is None and lidar.density is None and lidar.scenario == "static"
+    assert ExperimentConfig().scenario is None  # grid: the lidar option stays unset
+
+
+def test_json_and_yaml_round_trip(tmp_path):
+    cfg = ExperimentConfig(lr=(1e-3, 3e-4), egocentric=(False, True), seeds=3)
+    assert ExperimentConfig.from_json(cfg.to_json()) == cfg
+    assert json.loads(cfg.to_json())["schema_version"] == experiment.SCHEMA_VERSION
+    (tmp_path / "sweep.yaml").write_text("preset: paper\nlr: [0.001, 0.0003]\nseeds: 1\ngamma: 1\n")
+    from_file, _, _ = cli.parse(["--config", str(tmp_path / "sweep.yaml"), "--seeds", "4"])
+    assert from_file.lr == (1e-3, 3e-4) and from_file.seeds == 4 and from_file.gamma == (1.0,)
+    assert from_file.episodes == 1000  # the file's preset
+    (tmp_path / "bad.json").write_text('{"learning_rate": 0.1}')
+    with pytest.raises(ConfigError, match="unknown field 'learning_rate'"):
+        cli.parse(["--config", str(tmp_path / "bad.json")])
+    with pytest.raises(ConfigError, match="newer"):
+        ExperimentConfig.from_json(json.dumps({"schema_version": experiment.SCHEMA_VERSION + 1}))
+
+
+def test_print_config_is_a_valid_config_file(tmp_path):
+    p = subprocess.run(
+        [sys.executable, "train.py", "--print-config", "--preset", "paper", "--lr", "1e-3,3e-4"],
+        cwd=experiment.__file__.rsplit("/sspdqn_jax/", 1)[0], capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    printed = json.loads(p.stdout)
+    assert printed["seeds"] == 5 and printed["lr"] == [1e-3, 3e-4]
+    assert ExperimentConfig.from_dict(printed) == ExperimentConfig(preset="paper", lr=(1e-3, 3e-4))
+
+
+@pytest.mark.parametrize(
+    "kwargs, flag",
+    [
+        (dict(batch_size=0), "--batch-size"),
+        (dict(lr=(1e-3, -1.0)), "--lr"),
+        (dict(gamma=1.5), "--gamma"),
+        (dict(lr=(1e-3, 1e-3)), "--lr"),  # a repeated sweep value would train the same agent twice
+        (dict(env="lidar", fixed_map=True), "--fixed-map"),
+        (dict(episodes=3, max_steps=10, learning_starts=64, batch_size=16), "--learning-starts"),
+        (dict(reward_modes=("paper", "sparse")), "--reward-modes"),
+        (dict(theta_max=200.0), "--theta-max"),
+        (dict(keep_checkpoints=-1), "--keep-checkpoints"),
+        (dict(preset="huge"), "--preset"),
+    ],
+)
+def test_bad_config_names_the_flag(kwargs, flag):
+    with pytest.raises(ConfigError, match=flag) as e:
+        ExperimentConfig(**kwargs)
+    assert isinstance(e.value, ValueError) and "\n" not in str(e.value)
