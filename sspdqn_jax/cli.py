@@ -145,6 +145,11 @@ def _convert(name: str, text: str):
     return tuple(out) if spec.many else out[0]
 
 
+def _program() -> list[str]:
+    """How this command line was started, for the provenance."""
+    return ["python", "train.py"] if Path(sys.argv[0]).name == "train.py" else [PROG]
+
+
 def _int_option(opts: dict, name: str, lo: int):
     if name not in opts:
         return None
@@ -173,10 +178,7 @@ def parse(argv=None) -> tuple[ExperimentConfig, dict, bool]:
         coordinator=runtime.get("coordinator"),
         num_processes=_int_option(runtime, "num_processes", 1),
         process_id=_int_option(runtime, "process_id", 0),
-        command=[
-            PROG if Path(sys.argv[0]).name != "train.py" else "python train.py",
-            *(argv if argv is not None else sys.argv[1:]),
-        ],
+        command=[*_program(), *(argv if argv is not None else sys.argv[1:])],
     )
     if options["resume"]:
         if options["overwrite"]:

@@ -119,9 +119,8 @@ def sweep_text(point: tuple, keys: list[str]) -> str:
     )
 
 
-def group(rows: list[dict]) -> dict:
-    """Rows by (variant, reward mode, sweep point): seeds are the only thing pooled."""
-    keys = sweep_keys(rows)
+def group(rows: list[dict], keys: list[str] = ()) -> dict:
+    """Rows by (variant, reward mode, sweep point of the swept `keys`): seeds are the only thing pooled."""
     g = defaultdict(list)
     for r in rows:
         g[(r["variant"], r["reward_mode"], *sweep_point(r, keys))].append(r)
@@ -132,9 +131,10 @@ def _vals(rs, key):
     return np.array([r.get(key, np.nan) for r in rs], np.float64)
 
 
-def summarize(rows: list[dict]) -> dict:
-    g = group(rows)
-    keys = sweep_keys(rows)
+def summarize(rows: list[dict], keys: list[str] = ()) -> dict:
+    """Mean and std over seeds per (variant, reward mode, sweep point), Welch's tests at each sweep point."""
+    keys = list(keys)
+    g = group(rows, keys)
     summary = {"groups": [], "welch": [], "sweep": keys}
     order = lambda k: (k[2:], VARIANT_ORDER.index(k[0]), k[1])
     for (variant, mode, *point), rs in sorted(g.items(), key=lambda kv: order(kv[0])):
@@ -282,8 +282,8 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
     written_files.append("fig1_learning_curves.png")
 
     # Figure 2: success rate, path length, planning time bars.
-    g = group(rows)
-    sweep = sweep_keys(rows)
+    sweep = keys
+    g = group(rows, sweep)
     keys = [k for k in sorted(g, key=lambda k: (k[2:], VARIANT_ORDER.index(k[0]), k[1]))]
     if keys and "success_rate" in rows[0]:
         fig, axes = plt.subplots(1, 3, figsize=(15, 4))
@@ -370,7 +370,7 @@ def make_report(run_dir: str | Path, figures: bool = True) -> dict:
         raise FileNotFoundError(f"{run_dir} is not a run folder (agents.json and metrics.npz are missing)")
     run = load_run(run_dir)
     rows = per_agent_stats(run)
-    summary = summarize(rows)
+    summary = summarize(rows, sweep_keys(run["agents"]))
     summary["per_agent"] = rows
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=float))
     atomic_write_text(run_dir / "table.md", table_markdown(summary, run["config"]))

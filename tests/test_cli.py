@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import orbax.checkpoint as ocp
 import pytest
 
 import train
@@ -49,6 +50,9 @@ def test_smoke_run_writes_everything(full_run):
     assert m["written"].all() and m["ret"].shape == (4, 20)
     table = (run_dir / "table.md").read_text()
     assert "SS-PER-DQN (Full)" in table and "w/o Both (DQN)" in table
+    assert (
+        "| Variant | Reward | lr | Seeds |" in table and "| w/o Both (DQN) | sparse | 0.0003 | 1 |" in table
+    )
     assert not (run_dir / "checkpoints").exists(), "a finished run keeps no checkpoint unless asked"
 
 
@@ -65,6 +69,10 @@ def test_resume_equals_uninterrupted(full_run):
     part = np.load(out / "cut" / "metrics.npz")
     assert not part["written"].all(), "the interrupted run must not have finished"
     assert runner.run_folder_state(out / "cut") == "resumable"
+    ckpts = ocp.CheckpointManager(out / "cut" / "checkpoints")
+    first = ckpts.restore(ckpts.latest_step(), args=ocp.args.Composite(extra=ocp.args.JsonRestore())).extra
+    ckpts.close()
+    assert first["n_chunks"] == 1 and first["train_seconds"] > 0
     train.run(["--resume", "--out", str(out), "--run-name", "cut", "--no-progress"])
     a, b = np.load(run_dir / "metrics.npz"), np.load(out / "cut" / "metrics.npz")
     for k in a.files:
@@ -73,6 +81,16 @@ def test_resume_equals_uninterrupted(full_run):
     np.testing.assert_array_equal(ea["success"], eb["success"])
     cfg = json.loads((out / "cut" / "config.json").read_text())
     assert cfg["chunks"] == json.loads((run_dir / "config.json").read_text())["chunks"]
+    assert cfg["train_seconds"] > first["train_seconds"], "a resumed run adds to its earlier training time"
+    assert cfg["provenance"]["argv"] == [
+        "sspdqn-train",
+        "--resume",
+        "--out",
+        str(out),
+        "--run-name",
+        "cut",
+        "--no-progress",
+    ]
 
 
 def test_report_regenerates(full_run):

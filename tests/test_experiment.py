@@ -27,8 +27,10 @@ def test_tiny_sweep_from_python(tmp_path):
     ]  # fmt: skip
     assert [(r["lr"], r["variant"]) for r in result.agents] == [(a["lr"], a["variant"]) for a in labels]
     # The summary keeps the two learning rates apart: one group per (variant, reward mode, lr).
+    assert result.summary["sweep"] == ["lr"]
     groups = {(g["variant"], g["reward_mode"], g["lr"]) for g in result.summary["groups"]}
-    assert len(groups) == 4
+    assert len(groups) == 4 and all(len(g["seeds"]) == 1 for g in result.summary["groups"])
+    assert {(w["lr"], w["baseline"]) for w in result.summary["welch"]} == {(1e-3, "dqn"), (3e-4, "dqn")}
     m = np.load(result.run_dir / "metrics.npz")
     assert m["written"].all() and m["ret"].shape == (4, 20)
     assert result.config.devices == 1 and result.config.run_name == "py"
