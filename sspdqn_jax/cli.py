@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"where unset fields come from (default: small). {presets}",
     )
     for name, spec in SPECS.items():
-        if name in ("preset", "figures", "progress"):
+        if name in ("preset", "figures", "progress", "tensorboard"):
             continue
         text = f"{spec.help}; {spec.allowed()} ({_preset_values(name)})"
         if spec.kind is bool and not spec.many:
@@ -88,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
             a(flag(name), default=s, metavar=_metavar(spec), help=text)
     a("--no-figures", dest="figures", action="store_false", default=s, help="skip the figures")
     a("--no-progress", dest="progress", action="store_false", default=s, help="no progress bar")
+    a("--no-tensorboard", dest="tensorboard", action="store_false", default=s,
+      help="no TensorBoard event files (episodes.csv is still written)")  # fmt: skip
     a("--overwrite", action="store_true", default=s, help="replace an existing run folder")
     a("--resume", action="store_true", default=s, help="continue --out/--run-name from its last checkpoint, "
       "with every setting from its config.json")  # fmt: skip

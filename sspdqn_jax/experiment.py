@@ -56,6 +56,7 @@ DEFAULTS: dict[str, Any] = dict(
     run_name=None,
     figures=True,
     progress=True,
+    tensorboard=True,
     checkpoint_seconds=60.0,
     keep_checkpoints=0,
     devices=None,
@@ -266,6 +267,7 @@ SPECS: dict[str, Spec] = dict(
     ),
     figures=Spec(bool, "draw the figures"),
     progress=Spec(bool, "show a progress bar"),
+    tensorboard=Spec(bool, "write TensorBoard event files under <run>/tb (episodes.csv is always written)"),
     checkpoint_seconds=Spec(
         float,
         "save a checkpoint after a chunk once this many seconds passed since the last (0 = every chunk)",
@@ -328,6 +330,7 @@ class ExperimentConfig:
     run_name: str | None = None
     figures: bool | None = None
     progress: bool | None = None
+    tensorboard: bool | None = None
     checkpoint_seconds: float | None = None
     keep_checkpoints: int | None = None
     devices: int | None = None

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sspdqn_jax import experiment, io
+from sspdqn_jax import experiment, io, logs, policy
 from sspdqn_jax.checkpoint import Checkpointer, CheckpointMismatch
 from sspdqn_jax.experiment import ConfigError, ExperimentConfig
 
@@ -241,6 +241,9 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         io.remove_orphan_temps(run_dir)  # left by writes a kill interrupted
         io.atomic_write_json(run_dir / "config.json", cfg_json)
         io.atomic_write_json(run_dir / "agents.json", labels)
+    # episodes.csv and TensorBoard files, appended at chunk boundaries (process 0); a resumed run appends only
+    # the episodes they do not hold yet.
+    log = logs.EpisodeLog(run_dir, labels, tensorboard=config.tensorboard, resume=resume) if main else None
 
     # The last two while running (a kill during a save leaves the one before), or as many as asked to keep.
     ckpts = Checkpointer(run_dir / "checkpoints", keep=config.keep_checkpoints or 2)
@@ -299,6 +302,8 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
             )
             last_ckpt = time.time()
         save_metrics(m)
+        if log is not None:
+            log.write(m)
         bad, at = sharding.to_host((state.nonfinite, state.nonfinite_at))
         if bad[:n_real].any():
             msgs = [
@@ -311,7 +316,11 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
     if bar is not None:
         bar.close()
     train_seconds = earlier_seconds + time.time() - t0
-    save_metrics(host_metrics(state))
+    final_metrics = host_metrics(state)
+    save_metrics(final_metrics)
+    if log is not None:
+        log.write(final_metrics)
+        log.close()
     if config.keep_checkpoints and ckpts.latest_step() != n_chunks:  # the trained state, when it is wanted
         ckpts.save(n_chunks, state, dict(n_chunks=n_chunks, train_seconds=train_seconds))
     n_updates = sharding.unpad(sharding.to_host(state.n_updates), n_real)
@@ -334,6 +343,8 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         one = jax.device_put(jax.tree.map(lambda x: x[i], params), jax.local_devices()[0])
         latency[v] = decision_latency_ms(tr.network, one, obs0)
     io.atomic_write_json(run_dir / "latency.json", latency)
+    real_params = jax.tree.map(lambda x: x[:n_real], params)
+    policy.export_policies(run_dir, policy.network_spec(tr.network, obs0), real_params, labels)
     cfg_json.update(train_seconds=train_seconds, chunks=n_chunks)
     if cut_short:
         eps = sharding.to_host(state.episode)[:n_real]

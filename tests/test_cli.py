@@ -1,6 +1,7 @@
 """The command line end to end (one tiny sweep, compiled once for the module), and every bad input a new user
 tries, each in a fresh interpreter: one line on stderr naming the flag, exit code 2, nothing written, no JAX."""
 
+import csv
 import json
 import os
 import subprocess
@@ -54,6 +55,11 @@ def test_smoke_run_writes_everything(full_run):
         "| Variant | Reward | lr | Seeds |" in table and "| w/o Both (DQN) | sparse | 0.0003 | 1 |" in table
     )
     assert not (run_dir / "checkpoints").exists(), "a finished run keeps no checkpoint unless asked"
+    with open(run_dir / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 * 20 and {r["lr"] for r in rows} == {"0.001", "0.0003"}
+    assert len(json.loads((run_dir / "policies" / "index.json").read_text())["agents"]) == 4
+    assert len(list((run_dir / "tb").iterdir())) == 4
 
 
 def test_refuses_to_overwrite(full_run):
@@ -77,6 +83,7 @@ def test_resume_equals_uninterrupted(full_run):
     a, b = np.load(run_dir / "metrics.npz"), np.load(out / "cut" / "metrics.npz")
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert (run_dir / "episodes.csv").read_text() == (out / "cut" / "episodes.csv").read_text()
     ea, eb = np.load(run_dir / "eval.npz"), np.load(out / "cut" / "eval.npz")
     np.testing.assert_array_equal(ea["success"], eb["success"])
     cfg = json.loads((out / "cut" / "config.json").read_text())

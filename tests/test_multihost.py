@@ -67,7 +67,7 @@ def _env(n_devices: int) -> dict:
 
 def _load(run_dir: Path) -> dict:
     out = {}
-    for f in ("metrics.npz", "eval.npz", "checkpoints/state.npz"):
+    for f in ("metrics.npz", "eval.npz"):
         with np.load(run_dir / f) as z:
             out.update({f"{f}:{k}": z[k] for k in z.files})
     return out
@@ -126,9 +126,15 @@ def test_two_processes_equal_one_process(tmp_path):
 
     mh, one = tmp_path / "mh", tmp_path / "ref"
     cfg = json.loads((mh / "config.json").read_text())
-    assert cfg["args"]["devices"] == 4 and cfg["provenance"]["processes"] == 2
+    assert cfg["experiment"]["devices"] == 4 and cfg["provenance"]["processes"] == 2
     assert json.loads((one / "config.json").read_text())["provenance"]["processes"] == 1
     assert (mh / "agents.json").read_text() == (one / "agents.json").read_text()
+    assert (mh / "episodes.csv").read_text() == (one / "episodes.csv").read_text()
+    # the trained networks, bit for bit (the exported policies: the checkpoints are gone after a finished run)
+    pols = sorted(p.name for p in (one / "policies").glob("*.msgpack"))
+    assert len(pols) == 3 and pols == sorted(p.name for p in (mh / "policies").glob("*.msgpack"))
+    for name in pols:
+        assert (mh / "policies" / name).read_bytes() == (one / "policies" / name).read_bytes(), name
     assert not [f.name for f in mh.rglob(".*")], "no temporary files left behind"
     got, want = _load(mh), _load(one)
     assert got.keys() == want.keys()

@@ -117,7 +117,7 @@ SCRIPT = textwrap.dedent(
             "--no-figures", "--checkpoint-seconds", "0", "--out", out]
     # CLI: 3 agents padded to 4 devices; only the 3 real agents reach the files.
     d = train.run([*tiny, "--devices", "4", "--run-name", "d4"])
-    assert json.loads((d / "config.json").read_text())["args"]["devices"] == 4
+    assert json.loads((d / "config.json").read_text())["experiment"]["devices"] == 4
     assert len(json.loads((d / "agents.json").read_text())) == 3
     m, ev = np.load(d / "metrics.npz"), np.load(d / "eval.npz")
     assert m["written"].shape == (3, 6) and m["written"].all()
