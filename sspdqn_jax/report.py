@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from sspdqn_jax import evaluate as ev
+from sspdqn_jax.experiment import PAPER_REWARD
 
 VARIANT_ORDER = ("ss_per", "per", "ss", "dqn")
 VARIANT_NAMES = {
@@ -32,7 +33,6 @@ STYLE = {
     "ss_per": dict(color="tab:red", linestyle="-"),
 }
 SHORT_NAMES = {"ss_per": "SS-PER-DQN", "per": "PER-DQN", "ss": "SS-DQN", "dqn": "DQN"}
-PAPER_REWARD = {"dqn": "sparse", "per": "sparse", "ss": "sparse", "ss_per": "shaped"}
 
 
 def atomic_write_text(path: Path, text: str) -> None:

@@ -7,6 +7,7 @@ the files. With several processes every process runs all of it (the collectives 
 process 0 writes, and every host read goes through `sharding.to_host`.
 """
 
+import contextlib
 import dataclasses
 import datetime
 import os
@@ -243,129 +244,147 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         io.atomic_write_json(run_dir / "agents.json", labels)
     # episodes.csv and TensorBoard files, appended at chunk boundaries (process 0); a resumed run appends only
     # the episodes they do not hold yet.
-    log = logs.EpisodeLog(run_dir, labels, tensorboard=config.tensorboard, resume=resume) if main else None
-
-    # The last two while running (a kill during a save leaves the one before), or as many as asked to keep.
-    ckpts = Checkpointer(run_dir / "checkpoints", keep=config.keep_checkpoints or 2)
-    tr = trainer.make_train(env, train_config, example_env_params=agents.example_env_params)
-    init = jax.jit(jax.vmap(tr.init))
-    chunk = jax.jit(jax.vmap(tr.run_chunk), donate_argnums=0)
-    state = init(hps, keys)
-    n_chunks, earlier_seconds = 0, 0.0
-    if resume:
-        try:
-            state, extra = ckpts.restore(state)  # placed like the template: sharded over the mesh
-        except CheckpointMismatch as e:
-            raise RunError(f"--resume: {e}") from None
-        n_chunks, earlier_seconds = int(extra["n_chunks"]), float(extra["train_seconds"])
-    max_chunks = -(-config.episodes * config.max_steps // (config.chunk_steps * config.n_envs)) + 1
-
-    def host_metrics(st):
-        return sharding.unpad(sharding.to_host(st.metrics), n_real)
-
-    def save_metrics(m):
-        if main:
-            io.atomic_savez(run_dir / "metrics.npz", **{k: np.asarray(v) for k, v in m.__dict__.items()})
-
-    bar = None
-    if config.progress and main:
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=len(labels) * config.episodes, unit="ep", desc=f"{len(labels)} agents", dynamic_ncols=True
+    with contextlib.ExitStack() as closing:  # the log's files and orbax's manager, however the run ends
+        log = (
+            logs.EpisodeLog(run_dir, labels, tensorboard=config.tensorboard, resume=resume) if main else None
         )
-    t0 = last_ckpt = time.time()
-    cut_short = False
-    while n_chunks < max_chunks:
-        if stop_after_chunks is not None and n_chunks >= stop_after_chunks:
-            raise RunStopped(f"stopped after {n_chunks} chunks (--stop-after-chunks); --resume continues")
-        if sharding.to_host(trainer.is_done(state, hps, train_config)).all():
-            break
-        # At least one chunk, so there is a record; process 0's clock decides, so every process breaks together.
-        elapsed = earlier_seconds + time.time() - t0
-        if config.time_limit is not None and n_chunks > 0 and sharding.agree(elapsed >= config.time_limit):
-            cut_short = True
-            break
-        state = chunk(state, hps)
-        n_chunks += 1
-        m = host_metrics(state)
-        episodes = sharding.to_host(state.episode)  # a collective: every process, bar or not
-        if bar is not None:
-            recent = np.asarray(m.success)[np.asarray(m.written)]
-            bar.n = int(episodes[:n_real].sum())
-            bar.set_postfix(success=f"{recent[-50 * len(labels) :].mean() if recent.size else 0:.2f}")
-            bar.refresh()
-        # Process 0's clock decides, so every process joins the checkpoint's gather.
-        if sharding.agree(time.time() - last_ckpt >= config.checkpoint_seconds):
-            ckpts.save(
-                n_chunks, state, dict(n_chunks=n_chunks, train_seconds=earlier_seconds + time.time() - t0)
-            )
-            last_ckpt = time.time()
-        save_metrics(m)
         if log is not None:
-            log.write(m)
-        bad, at = sharding.to_host((state.nonfinite, state.nonfinite_at))
-        if bad[:n_real].any():
-            msgs = [
-                f"agent {i} ({_describe(labels[i])}): episode {at[i, 0]}, step {at[i, 1]}"
-                for i in np.nonzero(bad[:n_real])[0]
-            ]
-            raise RunError(
-                f"non-finite loss or Q-values; metrics so far are in {run_dir}: " + "; ".join(msgs)
-            )
-    if bar is not None:
-        bar.close()
-    train_seconds = earlier_seconds + time.time() - t0
-    final_metrics = host_metrics(state)
-    save_metrics(final_metrics)
-    if log is not None:
-        log.write(final_metrics)
-        log.close()
-    if config.keep_checkpoints and ckpts.latest_step() != n_chunks:  # the trained state, when it is wanted
-        ckpts.save(n_chunks, state, dict(n_chunks=n_chunks, train_seconds=train_seconds))
-    n_updates = sharding.unpad(sharding.to_host(state.n_updates), n_real)
+            closing.callback(log.close)
 
-    ev = evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate)
-    params, env_params0 = sharding.to_host((state.params, jax.tree.map(lambda x: x[:1], state.env_params)))
-    if not main:
-        # Everything left is host-side and written by process 0; wait for it so all processes end together.
+        # The last two while running (a kill during a save leaves the one before), or as many as asked to keep.
+        ckpts = closing.enter_context(
+            Checkpointer(run_dir / "checkpoints", keep=config.keep_checkpoints or 2)
+        )
+        tr = trainer.make_train(env, train_config, example_env_params=agents.example_env_params)
+        init = jax.jit(jax.vmap(tr.init))
+        chunk = jax.jit(jax.vmap(tr.run_chunk), donate_argnums=0)
+        state = init(hps, keys)
+        n_chunks, earlier_seconds = 0, 0.0
+        if resume:
+            try:
+                state, extra = ckpts.restore(state)  # placed like the template: sharded over the mesh
+            except CheckpointMismatch as e:
+                raise RunError(f"--resume: {e}") from None
+            n_chunks, earlier_seconds = int(extra["n_chunks"]), float(extra["train_seconds"])
+        max_chunks = -(-config.episodes * config.max_steps // (config.chunk_steps * config.n_envs)) + 1
+
+        def host_metrics(st):
+            return sharding.unpad(sharding.to_host(st.metrics), n_real)
+
+        def save_metrics(m):
+            if main:
+                io.atomic_savez(run_dir / "metrics.npz", **{k: np.asarray(v) for k, v in m.__dict__.items()})
+
+        bar = None
+        if config.progress and main:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=len(labels) * config.episodes,
+                unit="ep",
+                desc=f"{len(labels)} agents",
+                dynamic_ncols=True,
+            )
+        t0 = last_ckpt = time.time()
+        cut_short = False
+        while n_chunks < max_chunks:
+            if stop_after_chunks is not None and n_chunks >= stop_after_chunks:
+                raise RunStopped(f"stopped after {n_chunks} chunks (--stop-after-chunks); --resume continues")
+            if sharding.to_host(trainer.is_done(state, hps, train_config)).all():
+                break
+            # At least one chunk, so there is a record; process 0's clock decides, so every process breaks together.
+            elapsed = earlier_seconds + time.time() - t0
+            if (
+                config.time_limit is not None
+                and n_chunks > 0
+                and sharding.agree(elapsed >= config.time_limit)
+            ):
+                cut_short = True
+                break
+            state = chunk(state, hps)
+            n_chunks += 1
+            m = host_metrics(state)
+            episodes = sharding.to_host(state.episode)  # a collective: every process, bar or not
+            if bar is not None:
+                recent = np.asarray(m.success)[np.asarray(m.written)]
+                bar.n = int(episodes[:n_real].sum())
+                bar.set_postfix(success=f"{recent[-50 * len(labels) :].mean() if recent.size else 0:.2f}")
+                bar.refresh()
+            # Process 0's clock decides, so every process joins the checkpoint's gather.
+            if sharding.agree(time.time() - last_ckpt >= config.checkpoint_seconds):
+                ckpts.save(
+                    n_chunks, state, dict(n_chunks=n_chunks, train_seconds=earlier_seconds + time.time() - t0)
+                )
+                last_ckpt = time.time()
+            save_metrics(m)
+            if log is not None:
+                log.write(m)
+            bad, at = sharding.to_host((state.nonfinite, state.nonfinite_at))
+            if bad[:n_real].any():
+                msgs = [
+                    f"agent {i} ({_describe(labels[i])}): episode {at[i, 0]}, step {at[i, 1]}"
+                    for i in np.nonzero(bad[:n_real])[0]
+                ]
+                raise RunError(
+                    f"non-finite loss or Q-values; metrics so far are in {run_dir}: " + "; ".join(msgs)
+                )
+        if bar is not None:
+            bar.close()
+        train_seconds = earlier_seconds + time.time() - t0
+        final_metrics = host_metrics(state)
+        save_metrics(final_metrics)
+        if log is not None:
+            log.write(final_metrics)
+            log.close()
+        if (
+            config.keep_checkpoints and ckpts.latest_step() != n_chunks
+        ):  # the trained state, when it is wanted
+            ckpts.save(n_chunks, state, dict(n_chunks=n_chunks, train_seconds=train_seconds))
+        n_updates = sharding.unpad(sharding.to_host(state.n_updates), n_real)
+
+        ev = evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate)
+        params, env_params0 = sharding.to_host(
+            (state.params, jax.tree.map(lambda x: x[:1], state.env_params))
+        )
+        if not main:
+            # Everything left is host-side and written by process 0; wait for it so all processes end together.
+            ckpts.close()
+            sharding.barrier("experiment: process 0 wrote the results")
+            return RunResult(run_dir, {}, [], config, train_seconds, wrote=False)
+        if config.env == "grid":
+            ev.update(figure3_map(env, config, env_params0))
+        io.atomic_savez(run_dir / "eval.npz", **ev)
+        # Planning time: one jitted greedy decision at batch 1, per variant (its first agent's network).
+        obs0, _ = env.reset(jax.random.key(0), agents.example_env_params)
+        latency = {}
+        for v in config.variants:
+            i = next(j for j, lab in enumerate(labels) if lab["variant"] == v)
+            one = jax.device_put(jax.tree.map(lambda x: x[i], params), jax.local_devices()[0])
+            latency[v] = decision_latency_ms(tr.network, one, obs0)
+        io.atomic_write_json(run_dir / "latency.json", latency)
+        real_params = jax.tree.map(lambda x: x[:n_real], params)
+        policy.export_policies(run_dir, policy.network_spec(tr.network, obs0), real_params, labels)
+        cfg_json.update(train_seconds=train_seconds, chunks=n_chunks)
+        if cut_short:
+            eps = sharding.to_host(state.episode)[:n_real]
+            cfg_json["cut_short"] = dict(
+                time_limit_s=config.time_limit, episodes_min=int(eps.min()), episodes_max=int(eps.max())
+            )
+        idle = [_describe(labels[i]) for i in np.nonzero(np.asarray(n_updates) == 0)[0]]
+        if idle:
+            cfg_json["no_updates"] = idle
+            print(
+                f"warning: {len(idle)} agent(s) made no gradient update (--learning-starts {config.learning_starts} "
+                f"never reached): {'; '.join(idle[:4])}{' ...' if len(idle) > 4 else ''}",
+                file=sys.stderr,
+            )
+        io.atomic_write_json(run_dir / "config.json", cfg_json)
+        summary = report.make_report(run_dir, figures=config.figures)
+        if config.keep_checkpoints == 0:
+            ckpts.delete_all()
         ckpts.close()
         sharding.barrier("experiment: process 0 wrote the results")
-        return RunResult(run_dir, {}, [], config, train_seconds, wrote=False)
-    if config.env == "grid":
-        ev.update(figure3_map(env, config, env_params0))
-    io.atomic_savez(run_dir / "eval.npz", **ev)
-    # Planning time: one jitted greedy decision at batch 1, per variant (its first agent's network).
-    obs0, _ = env.reset(jax.random.key(0), agents.example_env_params)
-    latency = {}
-    for v in config.variants:
-        i = next(j for j, lab in enumerate(labels) if lab["variant"] == v)
-        one = jax.device_put(jax.tree.map(lambda x: x[i], params), jax.local_devices()[0])
-        latency[v] = decision_latency_ms(tr.network, one, obs0)
-    io.atomic_write_json(run_dir / "latency.json", latency)
-    real_params = jax.tree.map(lambda x: x[:n_real], params)
-    policy.export_policies(run_dir, policy.network_spec(tr.network, obs0), real_params, labels)
-    cfg_json.update(train_seconds=train_seconds, chunks=n_chunks)
-    if cut_short:
-        eps = sharding.to_host(state.episode)[:n_real]
-        cfg_json["cut_short"] = dict(
-            time_limit_s=config.time_limit, episodes_min=int(eps.min()), episodes_max=int(eps.max())
-        )
-    idle = [_describe(labels[i]) for i in np.nonzero(np.asarray(n_updates) == 0)[0]]
-    if idle:
-        cfg_json["no_updates"] = idle
-        print(
-            f"warning: {len(idle)} agent(s) made no gradient update (--learning-starts {config.learning_starts} "
-            f"never reached): {'; '.join(idle[:4])}{' ...' if len(idle) > 4 else ''}",
-            file=sys.stderr,
-        )
-    io.atomic_write_json(run_dir / "config.json", cfg_json)
-    summary = report.make_report(run_dir, figures=config.figures)
-    if config.keep_checkpoints == 0:
-        ckpts.delete_all()
-    ckpts.close()
-    sharding.barrier("experiment: process 0 wrote the results")
-    return RunResult(run_dir, summary, summary["per_agent"], config, train_seconds, wrote=True)
+        return RunResult(run_dir, summary, summary["per_agent"], config, train_seconds, wrote=True)
 
 
 def _describe(label: dict) -> str:
