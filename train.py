@@ -4,7 +4,7 @@ vmapped program (the same command as the installed `sspdqn-train`).
     python train.py                                  # small default, minutes on a CPU
     python train.py --preset paper --env grid        # the paper's Table 3 protocol (GPU)
     python train.py --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --seeds 5
-    python train.py --lr 1e-3,3e-4 --gamma 0.99,0.95 --variants dqn,ss_per --seeds 2   # 16 agents, one program
+    python train.py --lr 1e-3,3e-4 --gamma 0.99,0.95 --variants dqn,ss_per --seeds 2   # 16 agents
     python train.py --config sweep.yaml --seeds 3    # a config file, flags override it
     python train.py --print-config --preset paper    # the resolved config, presets included
 

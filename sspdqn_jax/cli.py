@@ -16,8 +16,8 @@ from sspdqn_jax.experiment import DEFAULTS, PRESETS, SPECS, ConfigError, Experim
 PROG = "sspdqn-train"
 # What a resumed run may still be told: where the folder is, cosmetic output, how processes and caches are set
 # up. Everything else comes from the run's config.json.
-RESUME_OK = {"out", "run_name", "progress", "distributed", "stop_after_chunks", "compile_cache", "coordinator",
-             "num_processes", "process_id"}  # fmt: skip
+RESUME_OK = {"out", "run_name", "progress", "distributed", "stop_after_chunks", "compile_cache",
+             "coordinator", "num_processes", "process_id"}  # fmt: skip
 
 
 DESCRIPTION = """\
@@ -94,15 +94,15 @@ def build_parser() -> argparse.ArgumentParser:
     a("--resume", action="store_true", default=s, help="continue --out/--run-name from its last checkpoint, "
       "with every setting from its config.json")  # fmt: skip
     a("--no-compile-cache", dest="compile_cache", action="store_false", default=s,
-      help=f"do not use the persistent JAX compilation cache (default folder: {_cache_dir_text()})")  # fmt: skip
-    a("--stop-after-chunks", default=s, metavar="N", help="stop after N chunks, as an interruption would (tests); "
-      "an integer >= 0")  # fmt: skip
-    a("--coordinator", default=s, metavar="HOST:PORT", help="with --distributed: process 0's address (default: "
-      "$JAX_COORDINATOR_ADDRESS, else detected from SLURM/Open MPI)")  # fmt: skip
+      help=f"do not use the persistent JAX compilation cache (folder: {_cache_dir_text()})")  # fmt: skip
+    a("--stop-after-chunks", default=s, metavar="N",
+      help="stop after N chunks, as an interruption would (tests); an integer >= 0")  # fmt: skip
+    a("--coordinator", default=s, metavar="HOST:PORT", help="with --distributed: process 0's address "
+      "(default: $JAX_COORDINATOR_ADDRESS, else detected from SLURM/Open MPI)")  # fmt: skip
     a("--num-processes", default=s, metavar="N", help="with --distributed: number of processes (default: "
       "$JAX_NUM_PROCESSES, else detected)")  # fmt: skip
-    a("--process-id", default=s, metavar="I", help="with --distributed: this process's index, 0 is the coordinator "
-      "(default: $JAX_PROCESS_ID, else detected)")  # fmt: skip
+    a("--process-id", default=s, metavar="I", help="with --distributed: this process's index, 0 is the "
+      "coordinator (default: $JAX_PROCESS_ID, else detected)")  # fmt: skip
     return p
 
 
@@ -168,8 +168,9 @@ def parse(argv=None) -> tuple[ExperimentConfig, dict, bool]:
     """(config, runtime options for `experiment.run`, print_config) from a command line; no JAX import."""
     ns = vars(build_parser().parse_args(argv))
     print_config = ns.pop("print_config", False)
-    runtime = {k: ns.pop(k) for k in ("resume", "overwrite", "compile_cache", "stop_after_chunks", "coordinator",
-                                      "num_processes", "process_id") if k in ns}  # fmt: skip
+    runtime_keys = ("resume", "overwrite", "compile_cache", "stop_after_chunks", "coordinator",
+                    "num_processes", "process_id")  # fmt: skip
+    runtime = {k: ns.pop(k) for k in runtime_keys if k in ns}
     file = ns.pop("config", None)
     fields = {k: (v if isinstance(v, bool) else _convert(k, v)) for k, v in ns.items()}
     options = dict(
@@ -188,8 +189,8 @@ def parse(argv=None) -> tuple[ExperimentConfig, dict, bool]:
         ignored = sorted(set(fields) - RESUME_OK) + (["config"] if file else [])
         if ignored:
             raise ConfigError(
-                f"--resume takes every setting from the run's config.json; drop {flag(ignored[0])} (allowed with "
-                f"--resume: --out, --run-name, --no-progress, --distributed and its process flags)"
+                f"--resume takes every setting from the run's config.json; drop {flag(ignored[0])} (allowed "
+                f"with --resume: --out, --run-name, --no-progress, --distributed and its process flags)"
             )
         if not fields.get("run_name"):
             raise ConfigError("--resume needs --run-name (the folder under --out to continue)")

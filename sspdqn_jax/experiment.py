@@ -4,9 +4,10 @@
     cfg = experiment.ExperimentConfig(preset="small", lr=(1e-3, 3e-4), gamma=(0.99, 0.95), seeds=2)
     result = experiment.run(cfg)          # one compiled program for every agent; result.run_dir, .summary
 
-Every field has the name of its command-line flag (`lr` is `--lr`, `batch_size` is `--batch-size`). A field left
-at None takes the preset's value (`PRESETS`, over `DEFAULTS`); the resolved config keeps no None but for the
-fields where None means something (no time limit, all devices, a derived run name, the other env's options).
+Every field has the name of its command-line flag (`lr` is `--lr`, `batch_size` is `--batch-size`). A field
+left at None takes the preset's value (`PRESETS`, over `DEFAULTS`); the resolved config keeps no None but
+for the fields where None means something (no time limit, all devices, a derived run name, the other env's
+options).
 
 Agents are the cartesian product of the sweep values (`SWEEP_AXES`: the learning rate, the discount and the
 env's traced reward and map parameters, each a tuple), the variants, the reward modes and the seeds; every
@@ -212,8 +213,8 @@ SPECS: dict[str, Spec] = dict(
     ),
     is_weights=Spec(
         str,
-        "importance weights of the IS variants (per, ss_per): 'tier' = eq. (5) as the paper states it (N = tier "
-        "size); 'global' = each slot's true marginal probability (an ablation beyond the paper)",
+        "importance weights of the IS variants (per, ss_per): 'tier' = eq. (5) as the paper states it "
+        "(N = tier size); 'global' = each slot's true marginal probability (an ablation beyond the paper)",
         choices=("tier", "global"),
     ),
     seeds=Spec(int, "seeds per (sweep point, variant, reward mode)", lo=1),
@@ -344,9 +345,8 @@ class ExperimentConfig:
         # The other env's options must stay unset: a grid flag with --env lidar would be silently ignored.
         for name in GRID_ONLY if env == "lidar" else LIDAR_ONLY if env == "grid" else ():
             if given[name] is not None:
-                raise ConfigError(
-                    f"{flag(name)} is a {'Grid World' if env == 'lidar' else 'lidar'} option; not with --env {env}"
-                )
+                owner = "Grid World" if env == "lidar" else "lidar"
+                raise ConfigError(f"{flag(name)} is a {owner} option; not with --env {env}")
         base = {**DEFAULTS, **PRESETS[self.preset]}
         for name, value in given.items():
             if (
@@ -373,7 +373,8 @@ class ExperimentConfig:
         e = []
         if "paper" in self.reward_modes and len(self.reward_modes) > 1:
             e.append(
-                f"--reward-modes={_show(self.reward_modes)}: 'paper' stands alone; allowed: 'paper' or a comma list from sparse,shaped"
+                f"--reward-modes={_show(self.reward_modes)}: 'paper' stands alone; allowed: 'paper' or a "
+                "comma list from sparse,shaped"
             )
         if self.buffer < self.batch_size:
             e.append(f"--buffer={self.buffer}: must be >= --batch-size ({self.batch_size})")
@@ -386,15 +387,14 @@ class ExperimentConfig:
         most = (self.episodes + self.n_envs - 1) * self.max_steps
         if self.learning_starts > most:
             e.append(
-                f"--learning-starts={self.learning_starts}: more than the {most} transitions an agent can store "
-                f"((--episodes + --n-envs - 1) x --max-steps), so no update would ever run"
+                f"--learning-starts={self.learning_starts}: more than the {most} transitions an agent can "
+                "store ((--episodes + --n-envs - 1) x --max-steps), so no update would ever run"
             )
         if self.run_name is not None:
             p = Path(self.run_name)
             if p.is_absolute() or ".." in p.parts or not p.parts:
-                e.append(
-                    f"--run-name={self.run_name!r}: must be a relative name inside --out (no '..', not absolute)"
-                )
+                why = "must be a relative name inside --out (no '..', not absolute)"
+                e.append(f"--run-name={self.run_name!r}: {why}")
         return e
 
     # --- derived values -------------------------------------------------------------------------------
@@ -553,7 +553,8 @@ def run(config: ExperimentConfig, **options):
 
 def preset_params(variant: str, is_weights: str = "tier"):
     """The variant's ReplayParams; with is_weights="global" the variants that correct by IS (per, ss_per) use
-    each slot's true marginal probability instead of eq. (5)'s per-tier one (docs/replay.md); others unchanged."""
+    each slot's true marginal probability instead of eq. (5)'s per-tier one (docs/replay.md); others
+    unchanged."""
     import jax.numpy as jnp
 
     from sspdqn_jax import replay

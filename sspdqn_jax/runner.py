@@ -51,7 +51,7 @@ class RunResult:
 
 
 def user_cache_dir() -> Path:
-    """Where the persistent JAX compilation cache lives: $XDG_CACHE_HOME (or ~/.cache)/sspdqn-jax/jax-cache."""
+    """The persistent JAX compilation cache's folder: $XDG_CACHE_HOME (or ~/.cache)/sspdqn-jax/jax-cache."""
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "sspdqn-jax" / "jax-cache"
 
@@ -115,8 +115,8 @@ def _refusal(config: ExperimentConfig, run_dir: Path, resume: bool, overwrite: b
         if state == "finished":
             return f"--resume: {run_dir} already finished (summary.json); --overwrite starts it again"
         saved = experiment.load_config(run_dir)
-        # out / run_name may move with the folder, the progress bar is cosmetic and the process layout may change
-        # (the device count may not: it fixes the padding); anything else would make
+        # out / run_name may move with the folder, the progress bar is cosmetic and the process layout may
+        # change (the device count may not: it fixes the padding); anything else would make
         # the continued run another experiment than its checkpoint.
         mine = dataclasses.replace(
             config,
@@ -127,7 +127,8 @@ def _refusal(config: ExperimentConfig, run_dir: Path, resume: bool, overwrite: b
         )
         diff = [f.name for f in dataclasses.fields(saved) if getattr(mine, f.name) != getattr(saved, f.name)]
         if diff:
-            return f"--resume: {experiment.flag(diff[0])} differs from the run's config.json (resume takes it from there)"
+            name = experiment.flag(diff[0])
+            return f"--resume: {name} differs from the run's config.json (resume takes it from there)"
         return None
     if state == "foreign":
         return f"{run_dir} exists and is not a run folder; pick another --run-name"
@@ -176,8 +177,8 @@ def run(
 
     if config.devices is not None and config.devices > jax.device_count():
         raise ConfigError(
-            f"--devices={config.devices}: this machine has {jax.device_count()} (jax.device_count()); allowed: "
-            f"an integer in [1, {jax.device_count()}]"
+            f"--devices={config.devices}: this machine has {jax.device_count()} (jax.device_count()); "
+            f"allowed: an integer in [1, {jax.device_count()}]"
         )
     # Every process must name the same folder: the default name's time stamp is process 0's.
     stamp = sharding.agree(int(time.time())) if jax.process_count() > 1 else int(time.time())
@@ -193,7 +194,8 @@ def run(
     except KeyboardInterrupt:
         has_ckpt = _latest_checkpoint(run_dir) is not None
         how = (
-            f"`sspdqn-train --resume --out {config.out} --run-name {run_name}` continues from its last checkpoint"
+            f"`sspdqn-train --resume --out {config.out} --run-name {run_name}` continues from its last "
+            "checkpoint"
             if has_ckpt
             else "no checkpoint yet: the same command starts it again"
         )
@@ -251,7 +253,7 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         if log is not None:
             closing.callback(log.close)
 
-        # The last two while running (a kill during a save leaves the one before), or as many as asked to keep.
+        # The last two while running (a kill during a save leaves the one before), or as many as asked.
         ckpts = closing.enter_context(
             Checkpointer(run_dir / "checkpoints", keep=config.keep_checkpoints or 2)
         )
@@ -292,7 +294,8 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
                 raise RunStopped(f"stopped after {n_chunks} chunks (--stop-after-chunks); --resume continues")
             if sharding.to_host(trainer.is_done(state, hps, train_config)).all():
                 break
-            # At least one chunk, so there is a record; process 0's clock decides, so every process breaks together.
+            # At least one chunk, so there is a record; process 0's clock decides, so all processes break
+            # together.
             elapsed = earlier_seconds + time.time() - t0
             if (
                 config.time_limit is not None
@@ -347,7 +350,8 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
             (state.params, jax.tree.map(lambda x: x[:1], state.env_params))
         )
         if not main:
-            # Everything left is host-side and written by process 0; wait for it so all processes end together.
+            # Everything left is host-side and written by process 0; wait for it so all processes end
+            # together.
             ckpts.close()
             sharding.barrier("experiment: process 0 wrote the results")
             return RunResult(run_dir, {}, [], config, train_seconds, wrote=False)
@@ -374,8 +378,9 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         if idle:
             cfg_json["no_updates"] = idle
             print(
-                f"warning: {len(idle)} agent(s) made no gradient update (--learning-starts {config.learning_starts} "
-                f"never reached): {'; '.join(idle[:4])}{' ...' if len(idle) > 4 else ''}",
+                f"warning: {len(idle)} agent(s) made no gradient update (--learning-starts "
+                f"{config.learning_starts} never reached): {'; '.join(idle[:4])}"
+                + (" ..." if len(idle) > 4 else ""),
                 file=sys.stderr,
             )
         io.atomic_write_json(run_dir / "config.json", cfg_json)

@@ -1,5 +1,6 @@
-"""The command line end to end (one tiny sweep, compiled once for the module), and every bad input a new user
-tries, each in a fresh interpreter: one line on stderr naming the flag, exit code 2, nothing written, no JAX."""
+"""The command line end to end (one tiny sweep, compiled once for the module), and every bad input a new
+user tries, each in a fresh interpreter: one line on stderr naming the flag, exit code 2, nothing written, no
+JAX."""
 
 import csv
 import json
@@ -45,7 +46,8 @@ def test_smoke_run_writes_everything(full_run):
     assert experiment.load_config(run_dir).lr == (1e-3, 3e-4)
     agents = json.loads((run_dir / "agents.json").read_text())
     assert [(a["lr"], a["variant"], a["reward_mode"]) for a in agents] == [
-        (1e-3, "dqn", "sparse"), (1e-3, "ss_per", "shaped"), (3e-4, "dqn", "sparse"), (3e-4, "ss_per", "shaped")
+        (1e-3, "dqn", "sparse"), (1e-3, "ss_per", "shaped"),
+        (3e-4, "dqn", "sparse"), (3e-4, "ss_per", "shaped"),
     ]  # fmt: skip
     m = np.load(run_dir / "metrics.npz")
     assert m["written"].all() and m["ret"].shape == (4, 20)

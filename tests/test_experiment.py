@@ -60,7 +60,8 @@ def test_sweep_values_reach_the_stacked_hparams():
     from sspdqn_jax import runner
 
     config = ExperimentConfig(grid_size=5, episodes=2, max_steps=50, learning_starts=64, buffer=256,
-                              batch_size=16, lambda2=(0.5, 0.0), gamma=(0.99, 0.9), variants=("ss_per",), seeds=1)  # fmt: skip
+                              batch_size=16, lambda2=(0.5, 0.0), gamma=(0.99, 0.9), variants=("ss_per",),
+                              seeds=1)  # fmt: skip
     labels = experiment.agent_labels(config)
     _, agents = runner.build_agents(config, labels)
     np.testing.assert_allclose(np.asarray(agents.hparams.gamma), [a["gamma"] for a in labels])
