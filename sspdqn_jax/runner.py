@@ -66,6 +66,9 @@ def enable_compile_cache(on: bool = True) -> None:
         return
     if not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", str(user_cache_dir()))
+        # JAX caches only programs that took >= 1 s to compile; a run has dozens of smaller ones (env
+        # params, evaluation, latency) that add up on a slow CPU.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
 
 
 def init_distributed(coordinator=None, num_processes=None, process_id=None) -> None:
