@@ -201,6 +201,10 @@ def parse(argv=None) -> tuple[ExperimentConfig, dict, bool]:
         )
         return config, options, print_config
     base = experiment.load_file(file) if file else {}
+    if isinstance(
+        base.get("experiment"), dict
+    ):  # a run folder's config.json: run that again, under a new name
+        base = {k: v for k, v in base["experiment"].items() if k != "run_name"}
     base = {k: v for k, v in base.items() if k != "schema_version"}
     unknown = sorted(set(base) - set(SPECS))
     if unknown:

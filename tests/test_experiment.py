@@ -35,6 +35,8 @@ def test_tiny_sweep_from_python(tmp_path):
     assert m["written"].all() and m["ret"].shape == (4, 20)
     assert result.config.devices == 1 and result.config.run_name == "py"
     assert experiment.load_config(result.run_dir) == result.config
+    again, _, _ = cli.parse(["--config", str(result.run_dir / "config.json")])  # a run's config runs again
+    assert again == result.config.replace(run_name=None)
 
 
 def test_sweep_resolves_to_16_labelled_agents_in_one_program():
