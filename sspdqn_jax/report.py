@@ -3,19 +3,19 @@
 A run folder (written by train.py) holds `agents.json` (one label per agent: variant, reward_mode, seed),
 `metrics.npz` (per-episode training records, [agents, episodes]), `eval.npz` (per-test-episode greedy results,
 [agents, test episodes], plus paths for Figure 3) and `latency.json`. This module is the only writer of
-`summary.json`, `table.md` and the figures, so a report can always be regenerated from the raw data.
+`summary.json`, `aggregate.json`, `table.md` and the figures, so a report can always be regenerated from the raw
+data.
 """
 
 import argparse
 import json
-import os
-import tempfile
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
 from sspdqn_jax import evaluate as ev
+from sspdqn_jax.io import atomic_file, atomic_write_json, atomic_write_text
 
 VARIANT_ORDER = ("ss_per", "per", "ss", "dqn")
 VARIANT_NAMES = {
@@ -35,20 +35,10 @@ SHORT_NAMES = {"ss_per": "SS-PER-DQN", "per": "PER-DQN", "ss": "SS-DQN", "dqn": 
 PAPER_REWARD = {"dqn": "sparse", "per": "sparse", "ss": "sparse", "ss_per": "shaped"}
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def atomic_savefig(fig, path: Path) -> None:
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    fig.savefig(tmp, dpi=120, bbox_inches="tight")
-    os.replace(tmp, path)
+    with atomic_file(path) as f:
+        fig.savefig(f, format=path.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
 
 
 def load_run(run_dir: Path) -> dict:
@@ -154,6 +144,101 @@ def summarize(rows: list[dict]) -> dict:
     return summary
 
 
+# Across seeds, per agent group (every label value but the seed): interquartile mean and a stratified-bootstrap
+# confidence interval (Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice"), by
+# scipy.stats.bootstrap (docs/outputs.md says why not rliable).
+AGGREGATED = (("success_rate", "Greedy success (%)", 100.0), ("final_return", "Final return", 1.0))
+
+
+def iqm(x) -> float:
+    """Interquartile mean: the mean of the middle 50% (scipy's trim_mean, 25% cut from each end)."""
+    from scipy import stats
+
+    x = np.asarray(x, np.float64).ravel()
+    return float(stats.trim_mean(x, 0.25)) if len(x) else float("nan")
+
+
+def iqm_ci(strata, confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """Percentile confidence interval of the IQM of all scores, by a stratified bootstrap: each stratum (an
+    array of per-run scores, e.g. one per task) is resampled with replacement on its own, as rliable does.
+    One stratum is the plain bootstrap over runs. (nan, nan) with fewer than two scores in every stratum."""
+    from scipy import stats
+
+    strata = [np.asarray(x, np.float64).ravel() for x in strata]
+    strata = [x[np.isfinite(x)] for x in strata]
+    strata = [x for x in strata if len(x)]
+    if not strata or max(len(x) for x in strata) < 2:
+        return float("nan"), float("nan")
+    pooled = np.concatenate(strata)
+    if np.all(pooled == pooled[0]):
+        return float(pooled[0]), float(pooled[0])  # every resample has this IQM (scipy warns on it)
+
+    def statistic(*samples, axis):
+        return stats.trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
+
+    res = stats.bootstrap(
+        strata,
+        statistic,
+        n_resamples=n_resamples,
+        confidence_level=confidence,
+        method="percentile",
+        vectorized=True,
+        rng=np.random.default_rng(seed),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def aggregate_groups(rows: list[dict], label_keys: list[str], confidence: float = 0.95) -> list[dict]:
+    """One entry per agent group (same label except the seed): the seeds, and for each AGGREGATED metric
+    the IQM, its confidence interval, the mean and the number of finite values."""
+    keys = [k for k in label_keys if k != "seed"]
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(tuple((k, r.get(k)) for k in keys), []).append(r)
+    out = []
+    for key, rs in groups.items():
+        entry = {**dict(key), "seeds": [r.get("seed") for r in rs]}
+        for metric, _, _ in AGGREGATED:
+            v = _vals(rs, metric)
+            f = v[np.isfinite(v)]
+            lo, hi = iqm_ci([f], confidence)
+            entry[metric] = dict(
+                iqm=iqm(f) if len(f) else None,
+                ci_low=lo if np.isfinite(lo) else None,
+                ci_high=hi if np.isfinite(hi) else None,
+                mean=float(f.mean()) if len(f) else None,
+                n=int(len(f)),
+            )
+        out.append(entry)
+    return out
+
+
+def aggregate_markdown(aggregate: list[dict], confidence: float = 0.95) -> list[str]:
+    if not aggregate:
+        return []
+    keys = [k for k in aggregate[0] if k not in ("seeds", *(m for m, _, _ in AGGREGATED))]
+    lines = [
+        "",
+        f"## Across seeds: interquartile mean [{confidence:.0%} stratified-bootstrap CI]",
+        "",
+        "| " + " | ".join([*keys, "Seeds", *(name for _, name, _ in AGGREGATED)]) + " |",
+        "|" + "---|" * (len(keys) + 1 + len(AGGREGATED)),
+    ]
+    for e in aggregate:
+        cells = [str(e[k]) for k in keys] + [str(len(e["seeds"]))]
+        for metric, _, scale in AGGREGATED:
+            st = e[metric]
+            if st["iqm"] is None:
+                cells.append("n/a")
+                continue
+            c = f"{st['iqm'] * scale:.3g}"
+            if st["ci_low"] is not None:
+                c += f" [{st['ci_low'] * scale:.3g}, {st['ci_high'] * scale:.3g}]"
+            cells.append(c)
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def _fmt(stat, scale):
     if stat["mean"] is None:
         return "n/a"
@@ -197,6 +282,7 @@ def table_markdown(summary: dict, config: dict) -> str:
                 f"| {w['baseline']} | {w['comparison']} | {w['ss_per_reward']} | {w['baseline_reward']} | "
                 f"{w['metric']} | {w['t']:.3g} | {w['p']:.3g} |"
             )
+    lines += aggregate_markdown(summary.get("aggregate", []))
     return "\n".join(lines) + "\n"
 
 
@@ -328,7 +414,10 @@ def make_report(run_dir: str | Path, figures: bool = True) -> dict:
     run = load_run(run_dir)
     rows = per_agent_stats(run)
     summary = summarize(rows)
+    label_keys = list(dict.fromkeys(k for a in run["agents"] for k in a))
+    summary["aggregate"] = aggregate_groups(rows, label_keys)
     summary["per_agent"] = rows
+    atomic_write_json(run_dir / "aggregate.json", summary["aggregate"])
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=float))
     atomic_write_text(run_dir / "table.md", table_markdown(summary, run["config"]))
     if figures:

@@ -1,0 +1,96 @@
+import json
+
+import numpy as np
+import pytest
+
+from sspdqn_jax import report
+
+
+def test_iqm_of_known_arrays():
+    assert report.iqm(np.arange(1, 9)) == 4.5  # mean of 3, 4, 5, 6
+    assert report.iqm([0, 0, 0, 100]) == 0.0  # the outlier is cut
+    assert report.iqm([2.0]) == 2.0 and np.isnan(report.iqm([]))
+
+
+def test_ci_contains_the_iqm_shrinks_with_more_seeds_and_is_deterministic():
+    r = np.random.default_rng(0)
+    few, many = r.normal(0.5, 0.2, 5), r.normal(0.5, 0.2, 200)
+    lo, hi = report.iqm_ci([few])
+    assert lo <= report.iqm(few) <= hi and lo < hi
+    lo2, hi2 = report.iqm_ci([many])
+    assert lo2 <= report.iqm(many) <= hi2 and hi2 - lo2 < hi - lo
+    assert report.iqm_ci([few]) == (lo, hi), "same seed, same interval"
+    assert report.iqm_ci([many], seed=1) != (lo2, hi2), "the bootstrap seed matters"
+    assert report.iqm_ci([few], confidence=0.5)[1] - report.iqm_ci([few], confidence=0.5)[0] < hi - lo
+
+
+def test_bootstrap_is_stratified():
+    """Resampling within each stratum keeps four 0s and four 1s in every resample, so the IQM never moves;
+    a bootstrap of the pooled scores would spread."""
+    lo, hi = report.iqm_ci([np.zeros(4), np.ones(4)])
+    assert lo == hi == 0.5
+    lo_p, hi_p = report.iqm_ci([np.r_[np.zeros(4), np.ones(4)]])
+    assert lo_p < 0.5 < hi_p
+
+
+def test_degenerate_inputs():
+    assert all(np.isnan(report.iqm_ci([[0.7]])))  # one seed: no interval
+    assert report.iqm_ci([[0.3, 0.3, 0.3]]) == (0.3, 0.3)
+    assert all(np.isnan(report.iqm_ci([[np.nan, np.nan]])))
+
+
+ROWS = [
+    dict(variant=v, reward_mode="sparse", seed=s, lr=lr, success_rate=sr, final_return=fr)
+    for (v, lr, s, sr, fr) in [
+        ("dqn", 1e-3, 0, 0.1, -1.0),
+        ("dqn", 1e-3, 1, 0.3, -0.5),
+        ("dqn", 1e-3, 2, 0.2, np.nan),
+        ("ss_per", 1e-3, 0, 0.9, 2.0),
+        ("ss_per", 1e-3, 1, 0.8, 1.5),
+        ("ss_per", 3e-4, 0, 0.5, 0.5),
+    ]
+]
+
+
+def test_groups_are_every_label_value_but_the_seed():
+    agg = report.aggregate_groups(ROWS, ["variant", "reward_mode", "seed", "lr"])
+    assert [(e["variant"], e["lr"], e["seeds"]) for e in agg] == [
+        ("dqn", 1e-3, [0, 1, 2]),
+        ("ss_per", 1e-3, [0, 1]),
+        ("ss_per", 3e-4, [0]),
+    ]
+    dqn = agg[0]
+    assert dqn["success_rate"]["iqm"] == pytest.approx(report.iqm([0.1, 0.3, 0.2]))
+    assert dqn["final_return"]["n"] == 2, "the nan return is left out"
+    assert dqn["success_rate"]["ci_low"] <= dqn["success_rate"]["iqm"] <= dqn["success_rate"]["ci_high"]
+    assert agg[2]["success_rate"]["ci_low"] is None and agg[2]["success_rate"]["iqm"] == 0.5
+    md = "\n".join(report.aggregate_markdown(agg))
+    assert "interquartile mean [95% stratified-bootstrap CI]" in md
+    assert "| ss_per | sparse | 0.0003 | 1 | 50 |" in md
+
+
+def test_make_report_writes_the_aggregate(tmp_path):
+    agents = [dict(variant="dqn", reward_mode="sparse", seed=s) for s in range(3)]
+    r = np.random.default_rng(0)
+    n_ep, n_test = 20, 10
+    np.savez(
+        tmp_path / "metrics.npz",
+        written=np.ones((3, n_ep), bool),
+        ret=r.normal(size=(3, n_ep)).astype(np.float32),
+        success=r.random((3, n_ep)) > 0.5,
+    )
+    success = np.array([[1] * 2 + [0] * 8, [1] * 5 + [0] * 5, [1] * 9 + [0]], bool)
+    np.savez(
+        tmp_path / "eval.npz",
+        success=success,
+        collision=~success,
+        length=np.full((3, n_test), 7),
+        optimal_steps=np.full((3, n_test), 5.0),
+    )
+    (tmp_path / "agents.json").write_text(json.dumps(agents))
+    summary = report.make_report(tmp_path, figures=False)
+    agg = json.loads((tmp_path / "aggregate.json").read_text())
+    assert agg == json.loads(json.dumps(summary["aggregate"]))
+    assert len(agg) == 1 and agg[0]["seeds"] == [0, 1, 2]
+    assert agg[0]["success_rate"]["iqm"] == pytest.approx(report.iqm([0.2, 0.5, 0.9]))
+    assert "## Across seeds" in (tmp_path / "table.md").read_text()
