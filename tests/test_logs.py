@@ -115,13 +115,14 @@ def test_tensorboard_scalars_read_back(tmp_path):
 def test_tensorboard_reader_if_installed(tmp_path):
     """TensorBoard's own loader (when installed) reads the files too."""
     ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
-    m = fake_metrics()
     with EpisodeLog(tmp_path, LABELS[:1]) as log:
         log.write(upto(fake_metrics(1), [4]))
     acc = ea.EventAccumulator(str(next((tmp_path / "tb").iterdir())))
     acc.Reload()
     assert [e.step for e in acc.Scalars("by_episode/return")] == [0, 1, 2, 3]
-    del m
+    np.testing.assert_array_equal(
+        [e.value for e in acc.Scalars("episode/return")], fake_metrics(1)["ret"][0, :4]
+    )
 
 
 def test_resume_appends_only_new_episodes(tmp_path):
@@ -163,10 +164,7 @@ def test_restart_from_scratch_and_refusals(tmp_path):
         log.write(upto(m, [2, 2, 2]))
     with EpisodeLog(tmp_path, LABELS, resume=False) as log:
         assert log.logged.tolist() == [0, 0, 0]
-        assert (
-            not any((tmp_path / "tb").rglob("events.*"))
-            or len(list((tmp_path / "tb").rglob("events.*"))) == 3
-        )
+        assert len(list((tmp_path / "tb").rglob("events.*"))) == 3, "only the new run's event files"
         log.write(upto(m, [1, 1, 1]))
     assert len(read_csv(tmp_path / "episodes.csv")) == 3
     other = [dict(variant="dqn", reward_mode="sparse", seed=0, gamma=0.9)] * 3
