@@ -2,6 +2,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -272,3 +273,95 @@ def test_agent_state_round_trip_and_a_different_buffer_is_named(tmp_path):
     )
     with pytest.raises(CheckpointMismatch, match=r"leaf \.buffer\..*: saved shape \(\d+.*template shape \("):
         ck.restore(bigger)
+
+
+MULTI_PROCESS = """
+import sys
+import jax, jax.numpy as jnp, numpy as np
+jax.distributed.initialize(coordinator_address=sys.argv[2], num_processes=2, process_id=int(sys.argv[3]))
+from sspdqn_jax import sharding
+from sspdqn_jax.checkpoint import Checkpointer, CheckpointMismatch
+
+mesh = sharding.make_mesh()
+assert mesh.size == 4 and jax.process_count() == 2
+def state(scale):
+    return {
+        "w": jnp.arange(32, dtype=jnp.float32).reshape(4, 8) * scale,
+        "n": jnp.arange(4, dtype=jnp.int32) * int(scale),
+        "k": jax.random.split(jax.random.key(int(scale)), 4),
+    }
+ck = Checkpointer(sys.argv[1], keep=2)
+ck.save(1, sharding.shard_agents(state(1.0), mesh), {"n_chunks": 1})
+ck.save(2, sharding.shard_agents(state(2.0), mesh), {"n_chunks": 2})
+restored, extra = ck.restore(sharding.shard_agents(state(0.0), mesh))
+assert extra == {"n_chunks": 2}, extra
+assert not restored["w"].is_fully_addressable and restored["w"].sharding == sharding.agent_sharding(mesh)
+got, want = sharding.to_host(restored), sharding.to_host(state(2.0))
+for k in want:
+    np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+try:
+    ck.restore(sharding.shard_agents({**state(0.0), "w": jnp.zeros((4, 9))}, mesh))
+    raise SystemExit("a mismatch was not caught")
+except CheckpointMismatch as e:
+    assert "saved shape (4, 8), template shape (4, 9)" in str(e), e
+print("OK", jax.process_index())
+"""
+
+
+@pytest.mark.slow
+def test_two_processes_save_sharded_and_one_process_restores(tmp_path):
+    """Both processes of a 2x2-device mesh save their shards and restore them sharded; a single process
+    restores the same checkpoint whole (another process layout, as a resumed run on one host would)."""
+    import socket
+
+    if jax.config.values.get("jax_cpu_collectives_implementation", "missing") == "missing":
+        pytest.skip("this jax has no CPU cross-process collectives (jax_cpu_collectives_implementation)")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        addr = f"127.0.0.1:{s.getsockname()[1]}"
+    root = Path(__file__).resolve().parents[1]
+    env = dict(
+        os.environ, JAX_PLATFORMS="cpu", JAX_NUM_CPU_DEVICES="2", JAX_CPU_COLLECTIVES_IMPLEMENTATION="gloo"
+    )
+    env["PYTHONPATH"] = f"{root}{os.pathsep}{env.get('PYTHONPATH', '')}"
+    env.pop("XLA_FLAGS", None)
+    ckdir = tmp_path / "ckpt"
+    logs = [tmp_path / f"p{i}.log" for i in range(2)]
+    procs = []
+    try:
+        for i in range(2):
+            with open(logs[i], "w") as log:
+                procs.append(
+                    subprocess.Popen(
+                        [sys.executable, "-c", MULTI_PROCESS, str(ckdir), addr, str(i)],
+                        env=env,
+                        stdout=log,
+                        stderr=subprocess.STDOUT,
+                    )
+                )
+        for p in procs:
+            p.wait(timeout=600)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    for i, p in enumerate(procs):
+        out = logs[i].read_text()
+        assert p.returncode == 0 and f"OK {i}" in out, out[-4000:]
+    assert Checkpointer(ckdir).all_steps() == [1, 2]
+    assert sorted(p.name for p in (ckdir / "2" / "state").glob("ocdbt.process_*")) == [
+        "ocdbt.process_0",
+        "ocdbt.process_1",
+    ], "each process wrote its own shards"
+    template = {
+        "w": jnp.zeros((4, 8)),
+        "n": jnp.zeros(4, jnp.int32),
+        "k": jax.random.split(jax.random.key(0), 4),
+    }
+    state, extra = Checkpointer(ckdir).restore(template)
+    assert extra == {"n_chunks": 2}
+    np.testing.assert_array_equal(state["w"], np.arange(32, dtype=np.float32).reshape(4, 8) * 2)
+    np.testing.assert_array_equal(
+        jax.random.key_data(state["k"]), jax.random.key_data(jax.random.split(jax.random.key(2), 4))
+    )
