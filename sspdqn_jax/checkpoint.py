@@ -53,11 +53,16 @@ def _is_key(x) -> bool:
     return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
-def _key_impl_name(x) -> str:
+def _key_impl(x):
+    """The PRNG implementation of a key array, or of an abstract key (a ShapeDtypeStruct carries it in its
+    dtype; jax.random.key_impl takes concrete keys only)."""
     import jax
 
-    # An abstract key (ShapeDtypeStruct) carries its implementation in its dtype.
-    impl = x.dtype._impl if isinstance(x, jax.ShapeDtypeStruct) else jax.random.key_impl(x)
+    return x.dtype._impl if isinstance(x, jax.ShapeDtypeStruct) else jax.random.key_impl(x)
+
+
+def _key_impl_name(x) -> str:
+    impl = _key_impl(x)
     return str(getattr(impl, "name", impl))
 
 
@@ -309,7 +314,7 @@ class Checkpointer:
                     "fingerprint: the checkpoint was changed or corrupted after it was written"
                 )
         leaves = [
-            jax.random.wrap_key_data(x, impl=jax.random.key_impl(t)) if _is_key(t) else x
+            jax.random.wrap_key_data(x, impl=_key_impl(t)) if _is_key(t) else x
             for x, t in zip(leaves, t_leaves, strict=True)
         ]
         return jax.tree.unflatten(treedef, leaves), dict(extra or {})

@@ -48,6 +48,9 @@ def test_round_trip_with_typed_keys_and_extra(tmp_path):
     np.testing.assert_array_equal(
         jax.random.uniform(restored["keys"][1], (3,)), jax.random.uniform(state["keys"][1], (3,))
     )
+    # An abstract template (jax.eval_shape of the state) restores the same, typed keys included.
+    abstract, _ = ck.restore(jax.eval_shape(lambda: tiny_state(0)))
+    assert_same(abstract, state)
     # A fresh Checkpointer on the same folder (a resumed process) sees it.
     assert Checkpointer(tmp_path / "ckpt").latest_step() == 3
 
