@@ -119,19 +119,24 @@ def _fingerprint_device(x):
     return jnp.stack([jnp.sum(w, dtype=jnp.uint32), jnp.sum(w * pos, dtype=jnp.uint32)])
 
 
-def _fingerprint_host(x) -> list[int]:
+def _fingerprint_host(x, block: int = 1 << 22) -> list[int]:
     """The same two sums as `_fingerprint_device`, on a host copy (uint64 sums wrap mod 2**64, a multiple of
-    2**32, so their low 32 bits equal the device's wrapping uint32 sums)."""
+    2**32, so their low 32 bits equal the device's wrapping uint32 sums). Blocks of `block` words bound the
+    temporary memory to a few times 32 MiB whatever the leaf's size."""
     import numpy as np
 
     a = np.ascontiguousarray(np.asarray(x))
     if a.dtype == np.bool_:
-        w = a.astype(np.uint64).ravel()
+        words = a.view(np.uint8).ravel()
     else:
-        w = a.view({1: np.uint8, 2: np.uint16}.get(a.dtype.itemsize, np.uint32)).astype(np.uint64).ravel()
-    pos = np.arange(w.size, dtype=np.uint64) % _MOD_POS + 1
-    mask = np.uint64(0xFFFFFFFF)
-    return [int(np.sum(w, dtype=np.uint64) & mask), int(np.sum(w * pos, dtype=np.uint64) & mask)]
+        words = a.view({1: np.uint8, 2: np.uint16}.get(a.dtype.itemsize, np.uint32)).ravel()
+    plain = weighted = 0
+    for start in range(0, words.size, block):
+        w = words[start : start + block].astype(np.uint64)
+        pos = (np.arange(start, start + w.size, dtype=np.uint64) % _MOD_POS) + np.uint64(1)
+        plain += int(np.sum(w, dtype=np.uint64))
+        weighted += int(np.sum(w * pos, dtype=np.uint64))
+    return [plain & 0xFFFFFFFF, weighted & 0xFFFFFFFF]
 
 
 def _fingerprints(leaves) -> list[list[int]]:

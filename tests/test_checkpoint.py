@@ -164,7 +164,9 @@ def test_host_and_device_fingerprints_agree():
         jnp.float32(3.0),
     ]
     for x in leaves:
-        assert checkpoint._fingerprint_host(x) == [int(v) for v in jax.jit(checkpoint._fingerprint_device)(x)]
+        device = [int(v) for v in jax.jit(checkpoint._fingerprint_device)(x)]
+        assert checkpoint._fingerprint_host(x) == device
+        assert checkpoint._fingerprint_host(x, block=7) == device, "summing in blocks changes nothing"
     a = jnp.arange(10, dtype=jnp.int32)
     swapped = a.at[2].set(3).at[3].set(2)
     fa, fs = checkpoint._fingerprint_host(a), checkpoint._fingerprint_host(swapped)
