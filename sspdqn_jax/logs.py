@@ -258,47 +258,47 @@ class EpisodeLog:
                 f"metrics.written has shape {written.shape}; expected ({len(self.labels)}, episodes): one row "
                 "per agent (drop padded agents first)"
             )
-        columns = {}
+        # The new episodes of every agent, as flat (agent, episode) index arrays: one gather per column.
+        new = written & (np.arange(written.shape[1])[None, :] >= self.logged[:, None])
+        agents, episodes = np.nonzero(new)  # agent-major order, episodes ascending within an agent
+        if not len(agents):
+            return 0
+        vals = {}
         for col, name, idx, _ in _FIELDS:
             x = _field(metrics, name)
-            x = x[..., idx] if idx is not None else x
-            columns[col] = x.astype(np.int8) if x.dtype == np.bool_ else x  # 0/1 in the CSV
-        n_rows = 0
-        for agent in range(len(self.labels)):
-            new = np.flatnonzero(written[agent])
-            new = new[new >= self.logged[agent]]
-            if not len(new):
-                continue
-            vals = {c: columns[c][agent, new] for c in columns}
-            # numpy's str of a float32 is its shortest round-trip form; nan is "nan".
-            cells = [vals[c].astype(str) for c in columns]
-            fixed = [*self._label_cells[agent], str(agent)]
-            self._writer.writerows(
-                [*fixed, e, *rest] for e, *rest in zip(new.astype(str), *cells, strict=True)
+            x = (x[..., idx] if idx is not None else x)[agents, episodes]
+            vals[col] = x.astype(np.int8) if x.dtype == np.bool_ else x  # 0/1 in the CSV
+        # numpy's str of a float32 is its shortest round-trip form; nan is "nan".
+        cells = [vals[c].astype(str) for c in vals]
+        labels = self._label_cells
+        self._writer.writerows(
+            [*labels[a], a_s, e_s, *rest]
+            for a, a_s, e_s, *rest in zip(
+                agents.tolist(), agents.astype(str), episodes.astype(str), *cells, strict=True
             )
-            if self._tb is not None:
-                self._write_tensorboard(agent, new, vals)
-            self.logged[agent] = int(new[-1]) + 1
-            n_rows += len(new)
-        if n_rows:
-            self._csv.flush()
-            for f in self._tb or ():
-                f.flush()
-        return n_rows
+        )
+        self._csv.flush()
+        if self._tb is not None:
+            self._write_tensorboard(agents, episodes, vals)
+        np.maximum.at(self.logged, agents, episodes + 1)
+        return len(agents)
 
-    def _write_tensorboard(self, agent: int, episodes: np.ndarray, vals: dict) -> None:
+    def _write_tensorboard(self, agents: np.ndarray, episodes: np.ndarray, vals: dict) -> None:
         from tensorboardX.proto.event_pb2 import Event
         from tensorboardX.proto.summary_pb2 import Summary
 
-        f, now = self._tb[agent], time.time()
+        now = time.time()
         by_step = [(tag, vals[col].astype(np.float64).tolist()) for col, _, _, tag in _FIELDS if tag]
         by_episode = [(tag, vals[col].astype(np.float64).tolist()) for col, tag in _BY_EPISODE]
         steps = vals["env_steps"].tolist()
-        for j, ep in enumerate(episodes.tolist()):
+        for j, (agent, ep) in enumerate(zip(agents.tolist(), episodes.tolist(), strict=True)):
+            f = self._tb[agent]
             values = [Summary.Value(tag=tag, simple_value=v[j]) for tag, v in by_step]
             f.write(Event(wall_time=now, step=steps[j], summary=Summary(value=values)))
             values = [Summary.Value(tag=tag, simple_value=v[j]) for tag, v in by_episode]
             f.write(Event(wall_time=now, step=ep, summary=Summary(value=values)))
+        for agent in np.unique(agents).tolist():
+            self._tb[agent].flush()
 
     def close(self) -> None:
         if not self._csv.closed:
