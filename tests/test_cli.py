@@ -112,9 +112,23 @@ def test_report_regenerates(full_run):
 
 def test_time_limit_cuts_short_and_still_reports(tmp_path):
     """--time-limit stops training after the first chunk past the limit; evaluation and the report still run
-    and say the run was cut short (TINY's shapes, so the compile cache of the smoke run is reused)."""
-    run_dir = train.run([*TINY, "--out", str(tmp_path), "--run-name", "cut", "--time-limit", "0.001"])
+    and say the run was cut short (TINY's shapes, so the compile cache of the smoke run is reused); the asked-for
+    checkpoint stays."""
+    argv = [
+        *TINY,
+        "--out",
+        str(tmp_path),
+        "--run-name",
+        "cut",
+        "--time-limit",
+        "0.001",
+        "--keep-checkpoints",
+        "1",
+    ]
+    run_dir = train.run(argv)
     cfg = json.loads((run_dir / "config.json").read_text())
+    # --keep-checkpoints 1: one checkpoint is left, the trained (final) state's
+    assert sorted(p.name for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit()) == ["1"]
     cut = cfg["cut_short"]
     assert 1 <= cut["episodes_min"] <= cut["episodes_max"] < 20 and cut["time_limit_s"] == 0.001
     assert cfg["chunks"] == 1 and cfg["train_seconds"] > 0
