@@ -3,19 +3,20 @@
 A run folder (written by train.py) holds `agents.json` (one label per agent: variant, reward_mode, seed),
 `metrics.npz` (per-episode training records, [agents, episodes]), `eval.npz` (per-test-episode greedy results,
 [agents, test episodes], plus paths for Figure 3) and `latency.json`. This module is the only writer of
-`summary.json`, `table.md` and the figures, so a report can always be regenerated from the raw data.
+`summary.json`, `aggregate.json`, `table.md` and the figures, so a report can always be regenerated from the raw
+data.
 """
 
 import argparse
 import json
-import os
-import tempfile
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
 from sspdqn_jax import evaluate as ev
+from sspdqn_jax.experiment import PAPER_REWARD
+from sspdqn_jax.io import atomic_file, atomic_write_json, atomic_write_text
 
 VARIANT_ORDER = ("ss_per", "per", "ss", "dqn")
 VARIANT_NAMES = {
@@ -32,23 +33,12 @@ STYLE = {
     "ss_per": dict(color="tab:red", linestyle="-"),
 }
 SHORT_NAMES = {"ss_per": "SS-PER-DQN", "per": "PER-DQN", "ss": "SS-DQN", "dqn": "DQN"}
-PAPER_REWARD = {"dqn": "sparse", "per": "sparse", "ss": "sparse", "ss_per": "shaped"}
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def atomic_savefig(fig, path: Path) -> None:
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    fig.savefig(tmp, dpi=120, bbox_inches="tight")
-    os.replace(tmp, path)
+    with atomic_file(path) as f:
+        fig.savefig(f, format=path.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
 
 
 def load_run(run_dir: Path) -> dict:
@@ -101,10 +91,29 @@ METRICS = (
 TESTED = ("success_rate", "path_length", "convergence_episode", "final_return")
 
 
-def group(rows: list[dict]) -> dict:
+LABEL_KEYS = ("variant", "reward_mode", "seed")
+
+
+def sweep_keys(agents: list[dict]) -> list[str]:
+    """The swept hyper-parameters a run's labels carry (beyond variant, reward mode and seed), in label order."""
+    return [k for k in (agents[0] if agents else {}) if k not in LABEL_KEYS]
+
+
+def sweep_point(label: dict, keys: list[str]) -> tuple:
+    return tuple(label[k] for k in keys)
+
+
+def sweep_text(point: tuple, keys: list[str]) -> str:
+    return ", ".join(
+        f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in zip(keys, point, strict=True)
+    )
+
+
+def group(rows: list[dict], keys: list[str] = ()) -> dict:
+    """Rows by (variant, reward mode, sweep point of the swept `keys`): seeds are the only thing pooled."""
     g = defaultdict(list)
     for r in rows:
-        g[(r["variant"], r["reward_mode"])].append(r)
+        g[(r["variant"], r["reward_mode"], *sweep_point(r, keys))].append(r)
     return g
 
 
@@ -112,11 +121,15 @@ def _vals(rs, key):
     return np.array([r.get(key, np.nan) for r in rs], np.float64)
 
 
-def summarize(rows: list[dict]) -> dict:
-    g = group(rows)
-    summary = {"groups": [], "welch": []}
-    for (variant, mode), rs in sorted(g.items(), key=lambda kv: (VARIANT_ORDER.index(kv[0][0]), kv[0][1])):
-        entry = {"variant": variant, "reward_mode": mode, "seeds": [r["seed"] for r in rs]}
+def summarize(rows: list[dict], keys: list[str] = ()) -> dict:
+    """Mean and std over seeds per (variant, reward mode, sweep point), Welch's tests at each sweep point."""
+    keys = list(keys)
+    g = group(rows, keys)
+    summary = {"groups": [], "welch": [], "sweep": keys}
+    order = lambda k: (k[2:], VARIANT_ORDER.index(k[0]), k[1])
+    for (variant, mode, *point), rs in sorted(g.items(), key=lambda kv: order(kv[0])):
+        entry = {"variant": variant, "reward_mode": mode, **dict(zip(keys, point, strict=True))}
+        entry["seeds"] = [r["seed"] for r in rs]
         for key, _, _ in METRICS:
             v = _vals(rs, key)
             f = v[np.isfinite(v)]
@@ -128,18 +141,21 @@ def summarize(rows: list[dict]) -> dict:
         summary["groups"].append(entry)
     # Welch's t-test of ss_per against each baseline: same reward mode (the fair comparison) and the paper's
     # assignment (ss_per shaped vs baselines sparse).
-    for base in ("per", "ss", "dqn"):
+    # At each sweep point separately.
+    points = sorted({tuple(k[2:]) for k in g})
+    for point, base in ((pt, b) for pt in points for b in ("per", "ss", "dqn")):
         pairs = [(m, m, "same reward") for m in ("sparse", "shaped")] + [
             ("shaped", "sparse", "paper assignment")
         ]
         for m_full, m_base, kind in pairs:
-            a, b = g.get(("ss_per", m_full)), g.get((base, m_base))
+            a, b = g.get(("ss_per", m_full, *point)), g.get((base, m_base, *point))
             if not a or not b:
                 continue
             for key in TESTED:
                 t, p = ev.welch_t(_vals(a, key), _vals(b, key))
                 summary["welch"].append(
                     dict(
+                        **dict(zip(keys, point, strict=True)),
                         baseline=base,
                         ss_per_reward=m_full,
                         baseline_reward=m_base,
@@ -152,6 +168,101 @@ def summarize(rows: list[dict]) -> dict:
                     )
                 )
     return summary
+
+
+# Across seeds, per agent group (every label value but the seed): interquartile mean and a stratified-bootstrap
+# confidence interval (Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice"), by
+# scipy.stats.bootstrap (docs/outputs.md says why not rliable).
+AGGREGATED = (("success_rate", "Greedy success (%)", 100.0), ("final_return", "Final return", 1.0))
+
+
+def iqm(x) -> float:
+    """Interquartile mean: the mean of the middle 50% (scipy's trim_mean, 25% cut from each end)."""
+    from scipy import stats
+
+    x = np.asarray(x, np.float64).ravel()
+    return float(stats.trim_mean(x, 0.25)) if len(x) else float("nan")
+
+
+def iqm_ci(strata, confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """Percentile confidence interval of the IQM of all scores, by a stratified bootstrap: each stratum (an
+    array of per-run scores, e.g. one per task) is resampled with replacement on its own, as rliable does.
+    One stratum is the plain bootstrap over runs. (nan, nan) with fewer than two scores in every stratum."""
+    from scipy import stats
+
+    strata = [np.asarray(x, np.float64).ravel() for x in strata]
+    strata = [x[np.isfinite(x)] for x in strata]
+    strata = [x for x in strata if len(x)]
+    if not strata or max(len(x) for x in strata) < 2:
+        return float("nan"), float("nan")
+    pooled = np.concatenate(strata)
+    if np.all(pooled == pooled[0]):
+        return float(pooled[0]), float(pooled[0])  # every resample has this IQM (scipy warns on it)
+
+    def statistic(*samples, axis):
+        return stats.trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
+
+    res = stats.bootstrap(
+        strata,
+        statistic,
+        n_resamples=n_resamples,
+        confidence_level=confidence,
+        method="percentile",
+        vectorized=True,
+        rng=np.random.default_rng(seed),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def aggregate_groups(rows: list[dict], label_keys: list[str], confidence: float = 0.95) -> list[dict]:
+    """One entry per agent group (same label except the seed): the seeds, and for each AGGREGATED metric
+    the IQM, its confidence interval, the mean and the number of finite values."""
+    keys = [k for k in label_keys if k != "seed"]
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(tuple((k, r.get(k)) for k in keys), []).append(r)
+    out = []
+    for key, rs in groups.items():
+        entry = {**dict(key), "seeds": [r.get("seed") for r in rs]}
+        for metric, _, _ in AGGREGATED:
+            v = _vals(rs, metric)
+            f = v[np.isfinite(v)]
+            lo, hi = iqm_ci([f], confidence)
+            entry[metric] = dict(
+                iqm=iqm(f) if len(f) else None,
+                ci_low=lo if np.isfinite(lo) else None,
+                ci_high=hi if np.isfinite(hi) else None,
+                mean=float(f.mean()) if len(f) else None,
+                n=int(len(f)),
+            )
+        out.append(entry)
+    return out
+
+
+def aggregate_markdown(aggregate: list[dict], confidence: float = 0.95) -> list[str]:
+    if not aggregate:
+        return []
+    keys = [k for k in aggregate[0] if k not in ("seeds", *(m for m, _, _ in AGGREGATED))]
+    lines = [
+        "",
+        f"## Across seeds: interquartile mean [{confidence:.0%} stratified-bootstrap CI]",
+        "",
+        "| " + " | ".join([*keys, "Seeds", *(name for _, name, _ in AGGREGATED)]) + " |",
+        "|" + "---|" * (len(keys) + 1 + len(AGGREGATED)),
+    ]
+    for e in aggregate:
+        cells = [str(e[k]) for k in keys] + [str(len(e["seeds"]))]
+        for metric, _, scale in AGGREGATED:
+            st = e[metric]
+            if st["iqm"] is None:
+                cells.append("n/a")
+                continue
+            c = f"{st['iqm'] * scale:.3g}"
+            if st["ci_low"] is not None:
+                c += f" [{st['ci_low'] * scale:.3g}, {st['ci_high'] * scale:.3g}]"
+            cells.append(c)
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def _fmt(stat, scale):
@@ -181,22 +292,30 @@ def table_markdown(summary: dict, config: dict) -> str:
         ]
     lines.append("Mean ± std over seeds (n in the seeds column). Convergence: docs/paper-notes.md.")
     lines.append("")
-    head = ["Variant", "Reward", "Seeds"] + [name for _, name, _ in METRICS]
+    keys = summary.get("sweep", [])
+    head = ["Variant", "Reward", *keys, "Seeds"] + [name for _, name, _ in METRICS]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "---|" * len(head))
     for e in summary["groups"]:
-        cells = [VARIANT_NAMES.get(e["variant"], e["variant"]), e["reward_mode"], str(len(e["seeds"]))]
+        cells = [VARIANT_NAMES.get(e["variant"], e["variant"]), e["reward_mode"]]
+        cells += [f"{e[k]:g}" if isinstance(e[k], float) else str(e[k]) for k in keys] + [
+            str(len(e["seeds"]))
+        ]
         cells += [_fmt(e[key], scale) for key, _, scale in METRICS]
         lines.append("| " + " | ".join(cells) + " |")
     if summary["welch"]:
         lines += ["", "## Welch's two-tailed t-test: SS-PER-DQN vs each baseline", ""]
-        lines.append("| Baseline | Comparison | SS-PER reward | Baseline reward | Metric | t | p |")
-        lines.append("|---|---|---|---|---|---|---|")
+        lines.append("| " + "".join(f"{k} | " for k in keys) + "Baseline | Comparison | SS-PER reward | Baseline "
+                     "reward | Metric | t | p |")  # fmt: skip
+        lines.append("|" + "---|" * (7 + len(keys)))
         for w in summary["welch"]:
             lines.append(
-                f"| {w['baseline']} | {w['comparison']} | {w['ss_per_reward']} | {w['baseline_reward']} | "
+                "| "
+                + "".join(f"{w[k]:g} | " if isinstance(w[k], float) else f"{w[k]} | " for k in keys)
+                + f"{w['baseline']} | {w['comparison']} | {w['ss_per_reward']} | {w['baseline_reward']} | "
                 f"{w['metric']} | {w['t']:.3g} | {w['p']:.3g} |"
             )
+    lines += aggregate_markdown(summary.get("aggregate", []))
     return "\n".join(lines) + "\n"
 
 
@@ -214,11 +333,20 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
     # Figure 1: learning curves, 20-episode smoothing, mean +- std over seeds; one column per reward mode,
     # return (top) and training success rate (bottom).
     fig, axes = plt.subplots(2, len(modes), figsize=(6 * len(modes), 7), squeeze=False)
+    # With a sweep, one curve per (variant, sweep point): line style by variant, colour by sweep point.
+    keys = sweep_keys(agents)
+    points = sorted({sweep_point(a, keys) for a in agents})
     for c, mode in enumerate(modes):
-        for v in variants:
-            idx = [i for i, a in enumerate(agents) if a["variant"] == v and a["reward_mode"] == mode]
+        for (j, point), v in ((jp, v) for jp in enumerate(points) for v in variants):
+            idx = [
+                i
+                for i, a in enumerate(agents)
+                if a["variant"] == v and a["reward_mode"] == mode and sweep_point(a, keys) == point
+            ]
             if not idx:
                 continue
+            style = dict(STYLE[v], color=f"C{j % 10}") if keys else STYLE[v]
+            label = VARIANT_NAMES[v] + (f" ({sweep_text(point, keys)})" if keys else "")
             for r, field in enumerate(("ret", "success")):
                 n = int(min(m["written"][i].sum() for i in idx))
                 if n == 0:
@@ -227,8 +355,8 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
                 mu, sd = curves.mean(0), curves.std(0)
                 x = np.arange(1, n + 1)
                 ax = axes[r, c]
-                ax.plot(x, mu, label=VARIANT_NAMES[v], **STYLE[v])
-                ax.fill_between(x, mu - sd, mu + sd, color=STYLE[v]["color"], alpha=0.15)
+                ax.plot(x, mu, label=label, **style)
+                ax.fill_between(x, mu - sd, mu + sd, color=style["color"], alpha=0.15)
         axes[0, c].set_title(f"{mode} reward")
         axes[0, c].set_ylabel("episode return (20-ep MA)")
         axes[1, c].set_ylabel("training success (20-ep MA)")
@@ -240,11 +368,12 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
     written_files.append("fig1_learning_curves.png")
 
     # Figure 2: success rate, path length, planning time bars.
-    g = group(rows)
-    keys = [k for k in sorted(g, key=lambda k: (VARIANT_ORDER.index(k[0]), k[1]))]
+    sweep = keys
+    g = group(rows, sweep)
+    keys = [k for k in sorted(g, key=lambda k: (k[2:], VARIANT_ORDER.index(k[0]), k[1]))]
     if keys and "success_rate" in rows[0]:
         fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-        labels = [f"{k[0]}\n{k[1]}" for k in keys]
+        labels = [f"{k[0]}\n{k[1]}" + (f"\n{sweep_text(k[2:], sweep)}" if sweep else "") for k in keys]
         for ax, (key, name, scale) in zip(
             axes,
             [
@@ -307,7 +436,7 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
             yerr=[np.nanstd(early), np.nanstd(late)],
             color=STYLE[k[0]]["color"],
             capsize=2,
-            label=f"{VARIANT_NAMES[k[0]]} ({k[1]})",
+            label=f"{VARIANT_NAMES[k[0]]} ({', '.join([k[1], sweep_text(k[2:], sweep)] if sweep else [k[1]])})",
             hatch="" if k[1] == "shaped" else "//",
         )
     ax.set_xticks(np.arange(2) + width * (len(keys) - 1) / 2, ["early (first 40%)", "late (last 60%)"])
@@ -327,8 +456,11 @@ def make_report(run_dir: str | Path, figures: bool = True) -> dict:
         raise FileNotFoundError(f"{run_dir} is not a run folder (agents.json and metrics.npz are missing)")
     run = load_run(run_dir)
     rows = per_agent_stats(run)
-    summary = summarize(rows)
+    summary = summarize(rows, sweep_keys(run["agents"]))
+    label_keys = list(dict.fromkeys(k for a in run["agents"] for k in a))
+    summary["aggregate"] = aggregate_groups(rows, label_keys)
     summary["per_agent"] = rows
+    atomic_write_json(run_dir / "aggregate.json", summary["aggregate"])
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=float))
     atomic_write_text(run_dir / "table.md", table_markdown(summary, run["config"]))
     if figures:
