@@ -1,15 +1,18 @@
-"""`gymnasium.Env` over ONE JAX env that follows docs/architecture.md (reset / step / num_actions).
+"""`gymnasium.Env` over ONE JAX env that follows docs/architecture.md; importing this module registers the
+ids `sspdqn/GridWorld-v0` and `sspdqn/LidarNav-v0`, as Gymnasium packages do.
 
-For peers and baselines (e.g. Stable-Baselines3 DQN) that expect the gymnasium API. gymnasium is an optional
+For peers and baselines (Stable-Baselines3, CleanRL) that expect the gymnasium API. gymnasium is an optional
 extra: only this module imports it, the core package never does.
 
     import gymnasium as gym
-    from envs.gym_adapter import register_envs
-    register_envs()
-    env = gym.make("sspdqn/GridWorld-v0", flatten=True)   # Box obs for SB3 MlpPolicy
+    import envs.gym_adapter  # noqa: F401  (registers the ids)
+    env = gym.make("sspdqn/GridWorld-v0", flatten=True, render_mode="rgb_array")  # Box obs for an MLP
+    env = gym.make("envs.gym_adapter:sspdqn/GridWorld-v0")  # same, gymnasium imports the module itself
 
-To register another JAX env, add its `"id": "module:Class"` to ENV_CLASSES (the class is built with
-`env_kwargs`, its params with `make_params(**params_kwargs)`).
+`render_mode="rgb_array"` makes `render()` return a uint8[H, W, 3] frame of the current state
+(`envs/render.py`, `envs/render_lidar.py`), so `gymnasium.wrappers.RecordVideo` (CleanRL's
+`--capture-video`) records episodes. To register another JAX env, add its `"id": "module:Class"` to
+ENV_CLASSES (the class is built with `env_kwargs`, its params with `make_params(**params_kwargs)`).
 """
 
 import importlib
@@ -22,48 +25,59 @@ ENV_CLASSES = {
     "sspdqn/GridWorld-v0": "envs.grid_world:GridWorld",
     "sspdqn/LidarNav-v0": "envs.lidar_nav:LidarNav",
 }
+RENDER_FPS = 4  # video frame rate: one decision per frame (a grid move, a 0.5 s lidar control period)
+
+
+def to_gym_space(space) -> gym.spaces.Space:
+    """gymnasium space of a gymnax-style space (gymnax's own or `envs.spaces`: read by duck typing)."""
+    if hasattr(space, "spaces"):
+        return gym.spaces.Dict({k: to_gym_space(s) for k, s in space.spaces.items()})
+    if hasattr(space, "n"):
+        return gym.spaces.Discrete(int(space.n))
+    low, high = (np.broadcast_to(np.asarray(b, np.float32), space.shape) for b in (space.low, space.high))
+    return gym.spaces.Box(low, high, dtype=np.float32)
 
 
 class JaxGymEnv(gym.Env):
     """Single (unbatched) JAX env as a gymnasium Env.
 
     Args:
-      env: object with `reset(key, params)`, `step(key, state, action, params)` (auto-reset, with
-        `info["final_obs"]`) and `num_actions`; optional `obs_bounds()` -> {name: (low, high)}.
+      env: object with `reset(key, params)`, `step_env(key, state, action, params)` (one transition, six
+        outputs, no auto-reset: gymnasium's user calls `reset()`), `observation_space(params)`,
+        `action_space(params)` and, for `render_mode="rgb_array"`, `render(state, params) -> uint8[H, W, 3]`.
       params: the env's params pytree (default: `env.default_params`).
       flatten: one flat float32 Box (leaves concatenated in sorted-key order, e.g. image then vector) instead of
-        a Dict space.
+        a Dict space (an env built with `flat_obs=True` is flat already).
+      render_mode: None or "rgb_array".
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
 
-    def __init__(self, env, params=None, flatten: bool = False):
-        self.env = env
+    def __init__(self, env, params=None, flatten: bool = False, render_mode: str | None = None):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if render_mode is not None and not hasattr(env, "render"):
+            raise ValueError(f"render_mode={render_mode!r} needs an env with render(state, params)")
+        self.env, self.render_mode = env, render_mode
         self.params = env.default_params if params is None else params
-        self.flatten = bool(flatten)
-        self._reset = jax.jit(env.reset)
-        self._step = jax.jit(env.step)
-        obs, _ = self._reset(jax.random.key(0), self.params)
-        self._keys = sorted(obs)
-        bounds = env.obs_bounds() if hasattr(env, "obs_bounds") else {}
-        boxes = {}
-        for k in self._keys:
-            shape = np.shape(obs[k])
-            low, high = bounds.get(k, (np.full(shape, -np.inf), np.full(shape, np.inf)))
-            boxes[k] = gym.spaces.Box(
-                np.asarray(low, np.float32), np.asarray(high, np.float32), dtype=np.float32
-            )
+        # Spaces come from the env's own description: building the adapter compiles nothing.
+        space = to_gym_space(env.observation_space(self.params))
+        self._keys = sorted(space.spaces) if isinstance(space, gym.spaces.Dict) else None
+        self.flatten = bool(flatten) and self._keys is not None
         if self.flatten:
-            low = np.concatenate([boxes[k].low.ravel() for k in self._keys])
-            high = np.concatenate([boxes[k].high.ravel() for k in self._keys])
-            self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
-        else:
-            self.observation_space = gym.spaces.Dict(boxes)
-        self.action_space = gym.spaces.Discrete(int(env.num_actions))
+            low = np.concatenate([space[k].low.ravel() for k in self._keys])
+            high = np.concatenate([space[k].high.ravel() for k in self._keys])
+            space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.observation_space = space
+        self.action_space = to_gym_space(env.action_space(self.params))
+        self._reset = jax.jit(env.reset)
+        self._step = jax.jit(env.step_env)
         self._key = None
         self._state = None
 
     def _convert(self, obs):
+        if self._keys is None:
+            return np.asarray(obs, np.float32)
         obs = {k: np.asarray(obs[k], np.float32) for k in self._keys}
         return np.concatenate([obs[k].ravel() for k in self._keys]) if self.flatten else obs
 
@@ -83,15 +97,21 @@ class JaxGymEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if not self.action_space.contains(action):
             raise ValueError(f"action must be an int in [0, {self.action_space.n - 1}], got {action!r}")
+        # step_env, not step: the state stays the ended episode's (so render() shows its last frame) until
+        # the user calls reset(), as gymnasium expects.
         obs, self._state, reward, terminated, truncated, info = self._step(
             self._next_key(), self._state, np.int32(action), self.params
         )
-        terminated, truncated = bool(terminated), bool(truncated)
-        # gymnasium expects the terminal observation and a reset() call by the user: return final_obs (the JAX
-        # env already auto-reset its state, which the next reset() replaces anyway).
-        out = self._convert(info["final_obs"] if terminated or truncated else obs)
-        info = {k: np.asarray(v).item() for k, v in info.items() if k != "final_obs" and np.size(v) == 1}
-        return out, float(reward), terminated, truncated, info
+        info = {k: np.asarray(v).item() for k, v in info.items() if np.size(v) == 1}
+        return self._convert(obs), float(reward), bool(terminated), bool(truncated), info
+
+    def render(self):
+        """uint8[H, W, 3] frame of the current state with `render_mode="rgb_array"`, else None."""
+        if self.render_mode is None:
+            return None
+        if self._state is None:
+            raise RuntimeError("call reset() before render()")
+        return self.env.render(self._state, self.params)
 
 
 def _load(path: str):
@@ -100,16 +120,25 @@ def _load(path: str):
 
 
 def make_jax_env(
-    env_class: str, env_kwargs: dict | None = None, params_kwargs: dict | None = None, flatten: bool = False
+    env_class: str,
+    env_kwargs: dict | None = None,
+    params_kwargs: dict | None = None,
+    flatten: bool = False,
+    render_mode: str | None = None,
 ) -> JaxGymEnv:
     """Gymnasium entry point: build `env_class` ("module:Class") and its params, wrap it."""
     env = _load(env_class)(**(env_kwargs or {}))
     params = env.make_params(**(params_kwargs or {})) if params_kwargs else env.default_params
-    return JaxGymEnv(env, params, flatten=flatten)
+    return JaxGymEnv(env, params, flatten=flatten, render_mode=render_mode)
+
+
+# gymnasium.make reads the entry point's metadata: "rgb_array_list" then works through RenderCollection.
+make_jax_env.metadata = JaxGymEnv.metadata
 
 
 def register_envs(ids=None) -> list[str]:
-    """Register the envs of ENV_CLASSES (or the given subset) with gymnasium; idempotent. Returns the ids."""
+    """Register the envs of ENV_CLASSES (or the given subset) with gymnasium; idempotent. Returns the ids.
+    Importing this module already registers them all."""
     ids = list(ENV_CLASSES) if ids is None else list(ids)
     for env_id in ids:
         if env_id not in gym.registry:
@@ -120,3 +149,6 @@ def register_envs(ids=None) -> list[str]:
                 disable_env_checker=False,
             )
     return ids
+
+
+register_envs()

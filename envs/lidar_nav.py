@@ -21,6 +21,8 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from envs import spaces as env_spaces
+
 ASSET = os.path.join(os.path.dirname(__file__), "assets", "lidar_arena.xml")
 SCENARIOS = ("static", "dynamic")
 REWARD_MODES = ("sparse", "shaped")
@@ -94,10 +96,24 @@ class LidarNav:
         spaced from +max_angular_speed (action 0, left) to -max_angular_speed, at a constant forward speed.
       control_period: seconds per env step (one decision).
       n_substeps: physics steps (``mjx.step``) per control period; the timestep is their ratio.
+      flat_obs: observations are one f32[n_beams + 10] vector (``scan`` then ``vector``: the sorted-key order
+        of ``envs.spaces.flatten_obs``) instead of the dict, for code that wants a Box observation (gymnax's
+        ``FlattenObservationWrapper``); the trainer's MLP reads the dict's ``vector``.
+
+    gymnax 1.0 interface: ``reset(key, params=None)``, ``step(key, state, action, params=None)`` (six outputs,
+    auto-reset), ``observation_space(params)``, ``action_space(params)``, ``default_params``, ``name``,
+    ``num_actions``, plus ``render(state, params)``.
     """
 
+    name = "LidarNav-v0"
+
     def __init__(
-        self, n_beams: int = 24, n_actions: int = 5, control_period: float = 0.5, n_substeps: int = 4
+        self,
+        n_beams: int = 24,
+        n_actions: int = 5,
+        control_period: float = 0.5,
+        n_substeps: int = 4,
+        flat_obs: bool = False,
     ):
         if not (isinstance(n_beams, int) and n_beams >= N_SECTORS):
             raise ValueError(f"n_beams must be an int >= {N_SECTORS} (one per state sector), got {n_beams!r}")
@@ -107,6 +123,9 @@ class LidarNav:
             raise ValueError(f"control_period must be in (0, 2] seconds, got {control_period!r}")
         if not (isinstance(n_substeps, int) and 1 <= n_substeps <= 50):
             raise ValueError(f"n_substeps must be an int in [1, 50], got {n_substeps!r}")
+        if not isinstance(flat_obs, bool):
+            raise ValueError(f"flat_obs must be a bool, got {flat_obs!r}")
+        self.flat_obs = flat_obs
         self.n_beams, self.num_actions = n_beams, n_actions
         self.control_period, self.n_substeps = float(control_period), n_substeps
 
@@ -231,17 +250,36 @@ class LidarNav:
             clearance=f32(clearance),
         )
 
-    def obs_bounds(self) -> dict:
-        """Elementwise (low, high) of each observation leaf (for the gymnasium adapter)."""
+    def obs_bounds(self, params: LidarNavParams | None = None) -> dict:
+        """Elementwise (low, high) of each observation leaf: the scan lies in [range_min, range_max] of
+        `params` (the widest allowed, [0, 100] m, without params), every ``vector`` entry is normalised."""
         low = np.array([0.0] * N_SECTORS + [-1.0] * 5, np.float32)
+        lo, hi = (0.0, 100.0) if params is None else (np.min(params.range_min), np.max(params.range_max))
         return {
             "vector": (low, np.ones(2 * N_SECTORS, np.float32)),
-            "scan": (np.zeros(self.n_beams, np.float32), np.full(self.n_beams, 100.0, np.float32)),
+            "scan": (np.full(self.n_beams, lo, np.float32), np.full(self.n_beams, hi, np.float32)),
         }
 
     @property
     def default_params(self) -> LidarNavParams:
         return self.make_params()
+
+    def observation_space(self, params: LidarNavParams | None = None):
+        """gymnax ``Dict`` space {"scan", "vector"} (one ``Box`` with ``flat_obs``), bounds of ``obs_bounds``."""
+        params = self.default_params if params is None else params
+        return env_spaces.observation_space(self.obs_bounds(params), self.flat_obs)
+
+    def action_space(self, params: LidarNavParams | None = None):
+        """gymnax ``Discrete(n_actions)``: action 0 turns hardest left, the middle one drives straight."""
+        del params
+        return env_spaces.discrete(self.num_actions)
+
+    def render(self, state: LidarNavState, params: LidarNavParams | None = None) -> np.ndarray:
+        """uint8[H, W, 3] top-down frame of one (unbatched) state (``envs.render_lidar.render_frame``)."""
+        del params
+        from envs.render_lidar import render_frame
+
+        return render_frame(self, state)
 
     # ------------------------------------------------------------------ geometry helpers
     def clearance_to_obstacles(self, xy: jax.Array, state: LidarNavState) -> jax.Array:
@@ -292,7 +330,8 @@ class LidarNav:
                 delta / (2 * ARENA_HALF),
             ]
         )
-        return {"vector": vector.astype(jnp.float32), "scan": scan}
+        obs = {"vector": vector.astype(jnp.float32), "scan": scan}
+        return env_spaces.flatten_obs(obs) if self.flat_obs else obs
 
     def _data(self, state: LidarNavState) -> mjx.Data:
         return self._data0.replace(
@@ -305,8 +344,9 @@ class LidarNav:
         return self._obs(self._scan(key, d, params), state.qpos, state.goal, params)
 
     # ------------------------------------------------------------------ reset
-    def reset(self, key: jax.Array, params: LidarNavParams) -> tuple[dict, LidarNavState]:
+    def reset(self, key: jax.Array, params: LidarNavParams | None = None) -> tuple[dict, LidarNavState]:
         """New layout, start and goal (no new model, no recompilation: only mocap poses and qpos change)."""
+        params = self.default_params if params is None else params
         k_layout, k_scan = jax.random.split(key)
         n_s, n_m, h, nc = self.n_static, self.n_movers, ARENA_HALF, N_CANDIDATES
         # one draw for the whole layout: under vmap the reset runs every step, and each RNG call is a kernel
@@ -450,11 +490,14 @@ class LidarNav:
         return obs, nxt, reward.astype(jnp.float32), terminated, truncated, info
 
     def step(
-        self, key: jax.Array, state: LidarNavState, action: jax.Array, params: LidarNavParams
+        self, key: jax.Array, state: LidarNavState, action: jax.Array, params: LidarNavParams | None = None
     ) -> tuple[dict, LidarNavState, jax.Array, jax.Array, jax.Array, dict[str, Any]]:
-        """`step_env`, then auto-reset when the episode ended. `info["final_obs"]` is the last observation of
-        the ended episode (equal to `obs` when nothing ended); `info` describes that episode. Under vmap the
-        reset branch runs every step (a select, not a branch): it costs one layout draw and one lidar scan."""
+        """`step_env`, then auto-reset when the episode ended (gymnax 1.0 semantics). `info["final_observation"]`
+        (gymnax's key; `info["final_obs"]` is the same array, kept as an alias) is the last observation of the
+        ended episode (equal to `obs` when nothing ended); `info` describes that episode and repeats
+        `terminated` and `truncated`. Under vmap the reset branch runs every step (a select, not a branch): it
+        costs one layout draw and one lidar scan."""
+        params = self.default_params if params is None else params
         k_step, k_reset = jax.random.split(key)
         obs, nxt, reward, terminated, truncated, info = self.step_env(k_step, state, action, params)
         obs_re, state_re = self.reset(k_reset, params)
@@ -466,5 +509,5 @@ class LidarNav:
             reward,
             terminated,
             truncated,
-            {**info, "final_obs": obs},
+            {**info, "terminated": terminated, "truncated": truncated, "final_observation": obs, "final_obs": obs},
         )

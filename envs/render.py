@@ -1,8 +1,9 @@
-"""PNG figures of Grid World maps and planned paths, styled like the paper's Figure 3.
+"""Grid World pictures, styled like the paper's Figure 3: PNG figures of maps and planned paths, and
+uint8 RGB frames of one state (gymnasium `render_mode="rgb_array"`, videos).
 
-Green square = start, gold star = goal, dark grey cells = obstacles; one line per (label, positions) path.
-Files are written atomically (temporary file in the target folder, then `os.replace`), so a reader never sees
-a half-written PNG.
+Green square = start, gold star = goal, dark grey cells = obstacles; one line per (label, positions) path; in
+frames a blue disc with a heading tick is the robot. Files are written atomically (temporary file in the
+target folder, then `os.replace`), so a reader never sees a half-written PNG.
 """
 
 import os
@@ -14,6 +15,8 @@ import matplotlib
 matplotlib.use("Agg")  # no display on training machines; set before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 # Figure 3 of the paper: grey dashed DQN, blue dash-dot PER-DQN, yellow dotted SS-DQN, red solid SS-PER-DQN.
 PATH_STYLES = {
@@ -57,11 +60,7 @@ def render_paths(
     h, w = obstacles.shape
     fig, ax = plt.subplots(figsize=(max(3.0, w / 4), max(3.0, h / 4)))
     try:
-        ax.imshow(obstacles, cmap=matplotlib.colors.ListedColormap(["white", "dimgrey"]), vmin=0, vmax=1)
-        ax.set_xticks(np.arange(-0.5, w, 1), minor=True)
-        ax.set_yticks(np.arange(-0.5, h, 1), minor=True)
-        ax.grid(which="minor", color="lightgrey", linewidth=0.4)
-        ax.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
+        _draw_map(ax, obstacles)
         for k, (label, positions) in enumerate(paths):
             positions = np.asarray(positions).reshape(-1, 2)
             ax.plot(positions[:, 1], positions[:, 0], linewidth=2, label=label, **path_style(label, k))
@@ -75,6 +74,55 @@ def render_paths(
         return _save_atomic(fig, os.fspath(path), dpi)
     finally:
         plt.close(fig)
+
+
+OBSTACLE_RGB = (105, 105, 105)  # matplotlib "dimgrey"
+ROBOT_RGB = (31, 119, 180)  # "tab:blue"
+GOAL_RGB = (218, 165, 32)  # "goldenrod"
+START_RGB = (44, 160, 44)  # "tab:green"
+_DIRS = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1))  # grid_world.DIRS (row, col)
+
+
+def _draw_map(ax, obstacles: np.ndarray) -> None:
+    h, w = obstacles.shape
+    ax.imshow(obstacles, cmap=matplotlib.colors.ListedColormap(["white", "dimgrey"]), vmin=0, vmax=1)
+    ax.set_xticks(np.arange(-0.5, w, 1), minor=True)
+    ax.set_yticks(np.arange(-0.5, h, 1), minor=True)
+    ax.grid(which="minor", color="lightgrey", linewidth=0.4)
+    ax.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
+
+
+def render_frame(obstacles, start, goal, pos, heading, cell_px: int = 16) -> np.ndarray:
+    """uint8[H * cell_px, W * cell_px, 3] picture of one state: cell (r, c) covers pixel rows
+    [r * cell_px, (r + 1) * cell_px) and columns [c * cell_px, (c + 1) * cell_px), so a cell's centre pixel
+    reads its content (`OBSTACLE_RGB`, white, `START_RGB`, `GOAL_RGB`, `ROBOT_RGB` for the robot's cell).
+
+    obstacles: bool[H, W]; start, goal, pos: (row, col); heading: 0..7 (`grid_world.DIRS`)."""
+    obstacles = np.asarray(obstacles, bool)
+    if obstacles.ndim != 2:
+        raise ValueError(f"obstacles must be a 2-D bool map, got shape {obstacles.shape}")
+    if not isinstance(cell_px, int) or not 4 <= cell_px <= 64:
+        raise ValueError(f"cell_px must be an int in [4, 64], got {cell_px!r}")
+    h, w = obstacles.shape
+    dpi = 100
+    # A bare Figure with its own canvas: no pyplot state, safe to call from many envs.
+    fig = Figure(figsize=(w * cell_px / dpi, h * cell_px / dpi), dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.set_axis_off()
+    _draw_map(ax, obstacles)
+    marker = 0.7 * cell_px * 72 / dpi  # points: 70 % of a cell
+    (sr, sc), (gr, gc), (pr, pc) = (np.asarray(x).tolist() for x in (start, goal, pos))
+    ax.plot(sc, sr, "s", color="tab:green", markersize=marker)
+    ax.plot(gc, gr, "*", color="goldenrod", markersize=1.3 * marker)
+    ax.plot(pc, pr, "o", color="tab:blue", markersize=marker)
+    dr, dc = _DIRS[int(heading)]
+    # The tick starts off the centre, so the robot cell's centre pixel stays ROBOT_RGB.
+    ax.plot([pc + 0.3 * dc, pc + 0.55 * dc], [pr + 0.3 * dr, pr + 0.55 * dr], color="navy", linewidth=max(1.0, cell_px / 8))
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def _save_atomic(fig, path: str, dpi: int) -> str:

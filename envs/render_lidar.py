@@ -1,4 +1,5 @@
-"""Top-down PNG of the lidar arena: walls, obstacles, lidar rays, goal and the driven path (matplotlib Agg)."""
+"""Top-down pictures of the lidar arena: walls, obstacles, lidar rays, goal and the driven path (matplotlib
+Agg), as a PNG file (`render_episode`) or a uint8 RGB frame (`render_frame`, gymnasium's "rgb_array")."""
 
 import os
 import tempfile
@@ -9,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import patches  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from envs.lidar_nav import ARENA_HALF, LidarNav, LidarNavState  # noqa: E402
 
@@ -23,8 +26,52 @@ def render_episode(
 ) -> str:
     """Draw one (unbatched) state; `trajectory` f32[T, 2] robot xy so far, `scan` f32[n_beams] ranges (m) cast
     from the robot's current pose. Writes atomically (temp file + rename) and returns `path`."""
-    qpos = np.asarray(state.qpos, np.float64)
     fig, ax = plt.subplots(figsize=(5, 5), dpi=100)
+    _draw(ax, env, state, trajectory, scan)
+    ax.set_title(title)
+    fig.tight_layout()
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=folder)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format="png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+VIEW_HALF = ARENA_HALF + 0.1  # frames show x, y in [-VIEW_HALF, VIEW_HALF] m
+
+
+def world_to_pixel(xy, size_px: int) -> tuple[int, int]:
+    """(row, col) of the frame pixel showing world point (x, y) in a `render_frame` of side `size_px`."""
+    x, y = np.asarray(xy, np.float64)[:2]
+    scale = size_px / (2 * VIEW_HALF)
+    return int((VIEW_HALF - y) * scale), int((x + VIEW_HALF) * scale)
+
+
+def render_frame(env: LidarNav, state: LidarNavState, size_px: int = 400) -> np.ndarray:
+    """uint8[size_px, size_px, 3] top-down frame of one state, the arena filling it exactly
+    (`world_to_pixel` maps a world point to its pixel): grey obstacles, orange movers, the robot as a
+    blue disc with a heading line, the goal as a green star."""
+    if not isinstance(size_px, int) or not 64 <= size_px <= 2048:
+        raise ValueError(f"size_px must be an int in [64, 2048], got {size_px!r}")
+    dpi = 100
+    fig = Figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)  # no pyplot state: safe in many envs
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.set_axis_off()
+    _draw(ax, env, state)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+def _draw(ax, env: LidarNav, state: LidarNavState, trajectory=None, scan=None) -> None:
+    qpos = np.asarray(state.qpos, np.float64)
     h = ARENA_HALF
     ax.add_patch(patches.Rectangle((-h, -h), 2 * h, 2 * h, fill=False, lw=3, ec="0.3"))
     pos, quat = np.asarray(state.mocap_pos), np.asarray(state.mocap_quat)
@@ -57,27 +104,13 @@ def render_episode(
     if trajectory is not None and len(trajectory):
         tr = np.asarray(trajectory)
         ax.plot(tr[:, 0], tr[:, 1], color="tab:blue", lw=1.5)
-    ax.add_patch(patches.Circle(qpos[:2], env.robot_radius, fill=False, ec="tab:blue", lw=1.5))
+    ax.add_patch(patches.Circle(qpos[:2], env.robot_radius, fc=(0.56, 0.73, 0.85), ec="tab:blue", lw=1.5))
     ax.plot(
         [qpos[0], qpos[0] + 0.3 * np.cos(qpos[2])], [qpos[1], qpos[1] + 0.3 * np.sin(qpos[2])], "tab:blue"
     )
     g = np.asarray(state.goal)
     ax.add_patch(patches.Circle(g, 0.2, fill=False, ec="tab:green", ls="--"))
     ax.plot(*g, marker="*", ms=12, color="tab:green")
-    ax.set_xlim(-h - 0.1, h + 0.1)
-    ax.set_ylim(-h - 0.1, h + 0.1)
+    ax.set_xlim(-VIEW_HALF, VIEW_HALF)
+    ax.set_ylim(-VIEW_HALF, VIEW_HALF)
     ax.set_aspect("equal")
-    ax.set_title(title)
-    fig.tight_layout()
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=folder)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
