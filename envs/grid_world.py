@@ -535,8 +535,13 @@ class GridWorld:
             reward,
             terminated,
             truncated,
-            {**info, "terminated": terminated, "truncated": truncated, "final_observation": obs_st,
-             "final_obs": obs_st},
+            {
+                **info,
+                "terminated": terminated,
+                "truncated": truncated,
+                "final_observation": obs_st,
+                "final_obs": obs_st,
+            },
         )
 
     # ----- rendering -------------------------------------------------------------------------------------

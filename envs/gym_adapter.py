@@ -55,7 +55,9 @@ class JaxGymEnv(gym.Env):
 
     def __init__(self, env, params=None, flatten: bool = False, render_mode: str | None = None):
         if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
         if render_mode is not None and not hasattr(env, "render"):
             raise ValueError(f"render_mode={render_mode!r} needs an env with render(state, params)")
         self.env, self.render_mode = env, render_mode

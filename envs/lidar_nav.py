@@ -509,5 +509,11 @@ class LidarNav:
             reward,
             terminated,
             truncated,
-            {**info, "terminated": terminated, "truncated": truncated, "final_observation": obs, "final_obs": obs},
+            {
+                **info,
+                "terminated": terminated,
+                "truncated": truncated,
+                "final_observation": obs,
+                "final_obs": obs,
+            },
         )

@@ -118,7 +118,12 @@ def render_frame(obstacles, start, goal, pos, heading, cell_px: int = 16) -> np.
     ax.plot(pc, pr, "o", color="tab:blue", markersize=marker)
     dr, dc = _DIRS[int(heading)]
     # The tick starts off the centre, so the robot cell's centre pixel stays ROBOT_RGB.
-    ax.plot([pc + 0.3 * dc, pc + 0.55 * dc], [pr + 0.3 * dr, pr + 0.55 * dr], color="navy", linewidth=max(1.0, cell_px / 8))
+    ax.plot(
+        [pc + 0.3 * dc, pc + 0.55 * dc],
+        [pr + 0.3 * dr, pr + 0.55 * dr],
+        color="navy",
+        linewidth=max(1.0, cell_px / 8),
+    )
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(h - 0.5, -0.5)
     canvas.draw()
