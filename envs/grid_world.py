@@ -473,7 +473,12 @@ class GridWorld:
 
     def reset(self, key: jax.Array, params: EnvParams | None = None) -> tuple[dict, EnvState]:
         """Episode from a uniformly random bank entry (a gather: cheap inside a vmapped auto-reset)."""
-        params = self.default_params if params is None else params
+        return self.reset_env(key, self.default_params if params is None else params)
+
+    def reset_env(self, key: jax.Array, params: EnvParams) -> tuple[dict, EnvState]:
+        """`reset` proper (gymnax's name). `step` auto-resets through this one, not through `reset`, which
+        wrappers such as gymnax's `GymnaxToVectorGymWrapper` replace on their copy of the env by a vmapped
+        version."""
         return self.reset_to(params, jax.random.randint(key, (), 0, params.bank.start.shape[0]))
 
     def step_env(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
@@ -525,7 +530,7 @@ class GridWorld:
         episode and, as gymnax's, repeats `terminated` and `truncated`."""
         params = self.default_params if params is None else params
         obs_st, state_st, reward, terminated, truncated, info = self.step_env(key, state, action, params)
-        _, state_re = self.reset(key, params)  # its obs is dead code: XLA drops it
+        _, state_re = self.reset_env(key, params)  # its obs is dead code: XLA drops it
         done = terminated | truncated
         state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_re, state_st)
         # Selecting the state first and observing it once is cheaper than selecting two observations.
@@ -549,6 +554,8 @@ class GridWorld:
         """uint8[H, W, 3] frame of one (unbatched) state: map, start, goal, robot and heading
         (`envs.render.render_frame`; matplotlib is imported on first use)."""
         del params
+        while hasattr(state, "env_state"):  # a gymnax wrapper's state (LogWrapper, StickyActionWrapper)
+            state = state.env_state
         from envs.render import render_frame
 
         return render_frame(np.asarray(state.obstacles), state.start, state.goal, state.pos, state.heading)

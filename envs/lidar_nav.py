@@ -277,6 +277,8 @@ class LidarNav:
     def render(self, state: LidarNavState, params: LidarNavParams | None = None) -> np.ndarray:
         """uint8[H, W, 3] top-down frame of one (unbatched) state (``envs.render_lidar.render_frame``)."""
         del params
+        while hasattr(state, "env_state"):  # a gymnax wrapper's state (LogWrapper, StickyActionWrapper)
+            state = state.env_state
         from envs.render_lidar import render_frame
 
         return render_frame(self, state)
@@ -346,7 +348,11 @@ class LidarNav:
     # ------------------------------------------------------------------ reset
     def reset(self, key: jax.Array, params: LidarNavParams | None = None) -> tuple[dict, LidarNavState]:
         """New layout, start and goal (no new model, no recompilation: only mocap poses and qpos change)."""
-        params = self.default_params if params is None else params
+        return self.reset_env(key, self.default_params if params is None else params)
+
+    def reset_env(self, key: jax.Array, params: LidarNavParams) -> tuple[dict, LidarNavState]:
+        """`reset` proper (gymnax's name); `step` auto-resets through this one, not through `reset`, which
+        wrappers such as gymnax's `GymnaxToVectorGymWrapper` replace on their copy of the env."""
         k_layout, k_scan = jax.random.split(key)
         n_s, n_m, h, nc = self.n_static, self.n_movers, ARENA_HALF, N_CANDIDATES
         # one draw for the whole layout: under vmap the reset runs every step, and each RNG call is a kernel
@@ -500,7 +506,7 @@ class LidarNav:
         params = self.default_params if params is None else params
         k_step, k_reset = jax.random.split(key)
         obs, nxt, reward, terminated, truncated, info = self.step_env(k_step, state, action, params)
-        obs_re, state_re = self.reset(k_reset, params)
+        obs_re, state_re = self.reset_env(k_reset, params)
         done = terminated | truncated
         pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
         return (

@@ -45,6 +45,8 @@ def render_episode(
 
 
 VIEW_HALF = ARENA_HALF + 0.1  # frames show x, y in [-VIEW_HALF, VIEW_HALF] m
+OBSTACLE_RGB = (115, 115, 115)  # static obstacles, grey "0.45"
+GOAL_RGB = (44, 160, 44)  # "tab:green"
 
 
 def world_to_pixel(xy, size_px: int) -> tuple[int, int]:
