@@ -84,8 +84,8 @@ def importance_weights(batch, buffer_state, beta):
     the paper's eq. (5) weights, with beta read from the buffer state, which is where we anneal it."""
     if isinstance(buffer_state, stratified.StratifiedBufferState):
         return batch.weights
-    # flashbax's float32 sum tree is updated incrementally, so its total drifts and a draw can land on an
-    # item of probability 0 (an infinite weight, NaN parameters a few thousand updates in): weigh it 0.
+    # flashbax can return a draw of probability 0 (once in this script's default run, docs/ecosystem.md):
+    # p ** -beta would be infinite and turn the parameters to NaN, so such a draw is weighed 0.
     p = batch.probabilities
     w = jnp.where(p > 0, p ** (-beta), 0.0)
     return w / jnp.max(w)
