@@ -11,6 +11,9 @@ is the point of the example:
     python docs/examples/purejaxrl_dqn.py --buffer flashbax    # flashbax.make_prioritised_item_buffer
     python docs/examples/purejaxrl_dqn.py --preset per         # flat PER with our buffer
 
+(from the repository root with the package installed, `pip install -e '.[bench]'` for flashbax; or with
+`PYTHONPATH=.`).
+
 It ends by printing the greedy success rate on episodes from a freshly generated bank (maps never trained on).
 Measured figures: docs/ecosystem.md.
 """
