@@ -103,14 +103,6 @@ def build_parser() -> argparse.ArgumentParser:
     a("--batch-size", type=int, default=64, help="mini-batch size B")
     a("--buffer", type=int, default=10_000, help="replay capacity")
     a(
-        "--sampler",
-        choices=["tree", "race"],
-        default="tree",
-        help="how the replay draws batches (same law): 'tree' descends exact block sums (cheap on CPU); 'race' "
-        "runs an exponential race over the whole buffer (one wide pass; slower in the train step on both CPU and "
-        "an H100, so 'tree' is the default; docs/replay.md)",
-    )
-    a(
         "--is-weights",
         choices=["tier", "global"],
         default="tier",
@@ -379,7 +371,6 @@ def run(argv=None) -> Path:
         n_envs=args.n_envs,
         chunk_steps=args.chunk_steps,
         eps_decay=args.eps_decay,
-        replay_impl="stratified_race" if getattr(args, "sampler", "tree") == "race" else "stratified",
     )
     env_params = {m: params_for(m) for m in {lab["reward_mode"] for lab in labels}}
     hps = trainer.stack(

@@ -63,7 +63,7 @@ def main() -> None:
         rb = import_version(i, src, root)
         rp = rb.PRESETS["ss_per"]
         state = br.ours_filled(key, ex, cap, rp, rb=rb)
-        run = br.ours_runner(B, T, "compare_all", rb=rb)
+        run = br.ours_runner(B, T, rb=rb)
         cases.append(case(f"v{i} ss_per ({src})", run, (state, rp, jnp.float32(0))))
         if args.agents:
             n = args.agents

@@ -49,7 +49,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs.grid_world import GridWorld  # noqa: E402
-from sspdqn_jax import replay, trainer  # noqa: E402
+from sspdqn_jax import replay, replay_uniform, trainer  # noqa: E402
 from sspdqn_jax.evaluate import make_evaluate, summarize_eval  # noqa: E402
 
 # The issue's reference: SB3 DQN ran 233 env-steps/s on a GPU machine (10-dim lidar task); goal >= 100x.
@@ -101,8 +101,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument(
         "--replay-impl",
         default="stratified",
-        help="ours: comma-separated TrainConfig.replay_impl values to run (stratified: the library's buffer for "
-        "every variant; uniform: the plain buffer, meaningful with the dqn preset only)",
+        help="ours: comma-separated replay buffers to run (stratified: replay.STRATIFIED, the library's buffer "
+        "for every variant; uniform: replay_uniform.UNIFORM, meaningful with the dqn preset only)",
     )
     ap.add_argument("--size", type=int, default=20, help="grid side")
     ap.add_argument("--density", type=float, default=0.2, help="obstacle density")
@@ -209,7 +209,7 @@ def env_kwargs(args) -> dict:
     return dict(obstacle_density=args.density, max_steps=args.max_steps, reward_mode=args.reward_mode)
 
 
-def train_config(args, n_episodes: int, replay_impl: str = "stratified") -> trainer.TrainConfig:
+def train_config(args, n_episodes: int) -> trainer.TrainConfig:
     return trainer.TrainConfig(
         n_episodes=n_episodes,
         batch_size=64,
@@ -218,7 +218,6 @@ def train_config(args, n_episodes: int, replay_impl: str = "stratified") -> trai
         target_update_every=100,
         chunk_steps=args.chunk_steps,
         refresh_bank=args.refresh_bank,
-        replay_impl=replay_impl,
     )
 
 
@@ -257,8 +256,9 @@ def run_ours(
 ) -> dict:
     """Train `n_agents` vmapped agents for args.steps_per_agent steps each; time, then evaluate greedily."""
     # n_episodes = steps: every episode takes >= 1 step, so no agent runs out of episodes and stops learning.
-    config = train_config(args, n_episodes=args.steps_per_agent, replay_impl=replay_impl)
-    tr = trainer.make_train(env, config, params)
+    config = train_config(args, n_episodes=args.steps_per_agent)
+    buffer = {"stratified": replay.STRATIFIED, "uniform": replay_uniform.UNIFORM}[replay_impl]
+    tr = trainer.make_train(env, config, params, buffer=buffer)
     hp = trainer.make_hparams(replay.PRESETS[preset], params, double_q=bool(args.double_q))
     hps = trainer.stack([hp] * n_agents)
     keys = jax.random.split(jax.random.fold_in(jax.random.key(args.seed), n_agents), n_agents)

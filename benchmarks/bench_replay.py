@@ -3,6 +3,7 @@
 Compares, at each capacity and batch size, the four presets of `sspdqn_jax.replay` (and, at small
 capacities, all four vmapped in one program), a plain uniform ring buffer (randint + gather, no priorities)
 and flashbax's prioritised flat buffer (sample, IS weights from its probabilities, set_priorities).
+`--buffer stratified,pallas` adds an ss_per row by the opt-in Pallas buffer (`sspdqn_jax.accel`, a GPU).
 
     python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --out DIR
 
@@ -11,18 +12,21 @@ follows jax.default_backend()).
 """
 
 import argparse
+import importlib
 import json
-import math
 import pathlib
 import platform
 import subprocess
+import sys
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # this checkout's sspdqn_jax
 
-from sspdqn_jax import replay
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from sspdqn_jax import replay  # noqa: E402
 
 
 def transition_example(image_shape: tuple[int, ...], vector_dim: int) -> dict:
@@ -86,26 +90,16 @@ def time_interleaved(cases: list[Case], key, repeats: int) -> None:
 # ---------------------------------------------------------------- ours
 
 
-def split_method(spec: str) -> tuple[str, str, str]:
-    """'race:none' -> ('race', 'none', 'auto'), 'compare_all@xla' -> ('compare_all', 'tree', 'xla'): search
-    method of `sample`, index of `init` (default 'tree'), impl of sample/update_priorities (default 'auto':
-    the compiled kernel of the backend where it applies)."""
-    spec, _, impl = spec.partition("@")
-    method, _, index = spec.partition(":")
-    return method, index or "tree", impl or "auto"
-
-
-def ours_runner(batch: int, iters: int, spec: str, rb=replay):
-    """Scan of sample + update_priorities; `rb` is the replay module (another version for ab_replay.py)."""
-    method, _, impl = split_method(spec)
-    kw = {} if impl == "auto" else {"impl": impl}  # older versions (ab_replay.py) have no impl argument
+def ours_runner(batch: int, iters: int, rb=replay.STRATIFIED):
+    """Scan of sample + update_priorities; `rb` is a `replay.Buffer` or a replay module (another version of
+    replay.py for ab_replay.py)."""
 
     def step(carry, key):
         state, rp, acc = carry
         k1, k2 = jax.random.split(key)
-        smp = rb.sample(k1, state, batch, rp, search_method=method, **kw)
+        smp = rb.sample(k1, state, batch, rp)
         td = fake_td(k2, smp.transitions, batch)
-        state = rb.update_priorities(state, smp.indices, td, rp, smp.tiers, **kw)
+        state = rb.update_priorities(state, smp.indices, td, rp, smp.tiers)
         return (state, rp, acc + checksum(smp.transitions) + jnp.sum(smp.weights)), None
 
     def run(carry, key):
@@ -115,29 +109,13 @@ def ours_runner(batch: int, iters: int, spec: str, rb=replay):
     return run
 
 
-def ours_filled(key, example, capacity: int, rp, index: str = "tree", rb=replay):
+def ours_filled(key, example, capacity: int, rp, rb=replay):
     k1, k2, k3 = jax.random.split(key, 3)
-    state = rb.init(example, capacity, **({} if index == "tree" else {"index": index}))  # old versions too
+    state = rb.init(example, capacity)
     fill = jax.jit(rb.add, donate_argnums=0)
     state = fill(state, random_batch(k1, example, capacity), jax.random.exponential(k2, (capacity,)), rp)
     update = jax.jit(rb.update_priorities, donate_argnums=0)
     return update(state, jnp.arange(capacity), jax.random.exponential(k3, (capacity,)), rp)
-
-
-def replay_impl_used(impl: str, method: str, index: str, state, batch: int) -> str:
-    """What impl='auto'/'kernel' runs here: the backend's compiled kernel, or the XLA path."""
-    if method != "compare_all" or index != "tree":
-        return "XLA path"
-    if jax.default_backend() == "cpu":
-        from sspdqn_jax import replay_kernel
-
-        return "C kernel" if replay_kernel.available() else f"XLA path: C kernel {replay_kernel.status()}"
-    # On a GPU "auto" takes the Pallas kernels of the "grid" design; the others only with impl="kernel".
-    from sspdqn_jax import replay_gpu
-
-    fit = replay_gpu.fits(math.isqrt(state.priority.shape[1]), batch)
-    gpu = jax.default_backend() == "gpu" and fit and (impl == "kernel" or replay_gpu.auto())
-    return "Pallas kernel" if gpu else "XLA path"
 
 
 # ---------------------------------------------------------------- uniform ring buffer
@@ -224,13 +202,11 @@ def main() -> None:
     ap.add_argument("--image", default="7,7,2", help="obs image shape (Grid World: view 7 -> 7,7,2)")
     ap.add_argument("--vector", type=int, default=6, help="obs vector size")
     ap.add_argument(
-        "--methods",
-        default="compare_all,scan",
-        help="search methods of replay.sample, ':none' for a buffer without block index, '@xla' / '@kernel' for the XLA "
-        "path / the backend's compiled kernel instead of impl='auto' (e.g. compare_all,compare_all@xla); "
-        "the first runs for every preset, the others for ss_per",
+        "--buffer",
+        default="stratified",
+        help="comma list: stratified (replay.STRATIFIED, every preset), pallas (sspdqn_jax.accel.PALLAS, ss_per "
+        "only, a GPU, capacities up to 65,536)",
     )
-    ap.add_argument("--race-max-capacity", type=int, default=100_000, help="race rows up to this capacity")
     ap.add_argument("--vmap-max-capacity", type=int, default=100_000, help="vmapped-presets row up to this")
     ap.add_argument("--presets", default=",".join(replay.PRESETS), help="comma list of presets to time")
     ap.add_argument("--no-flashbax", action="store_true", help="skip the flashbax rows")
@@ -239,7 +215,9 @@ def main() -> None:
     commit = git_commit()  # at start: the code that is imported and timed
 
     example = transition_example(tuple(int(s) for s in args.image.split(",")), args.vector)
-    methods = args.methods.split(",")
+    buffers = [b.strip() for b in args.buffer.split(",") if b.strip()]
+    if not buffers or set(buffers) - {"stratified", "pallas"}:
+        ap.error(f"--buffer must be a comma list of stratified, pallas; got {args.buffer!r}")
     presets = args.presets.split(",")
     if set(presets) - set(replay.PRESETS):
         ap.error(
@@ -278,32 +256,28 @@ def main() -> None:
         run = jax.jit(uniform_runner(B, T), donate_argnums=0)
         cases.append(Case("uniform ring buffer", "randint + gather", run, *slot("uniform")))
 
-        for name, rp in replay.PRESETS.items():
-            if name not in presets:
-                continue
-            for m_i, spec in enumerate(methods):
-                if m_i > 0 and name != "ss_per":
+        box["ours"] = ours_filled(key, example, capacity, replay.PRESETS["ss_per"])  # shared by every row
+        for buffer in buffers:
+            if buffer == "pallas" and box["ours"].priority.shape[1] > 16**2:
+                continue  # the Pallas kernels take fan-outs up to 16 (capacities up to 65,536)
+            rb = (
+                replay.STRATIFIED
+                if buffer == "stratified"
+                else importlib.import_module("sspdqn_jax.accel").PALLAS
+            )
+            for name, rp in replay.PRESETS.items():
+                if name not in presets or (buffer != "stratified" and name != "ss_per"):
                     continue
-                method, index, impl = split_method(spec)
-                if method == "race" and capacity > args.race_max_capacity:
-                    continue
-                if index not in box:  # one filled buffer per index layout, shared by every preset
-                    box[index] = ours_filled(key, example, capacity, rp, index)
-                run = jax.jit(ours_runner(B, T, spec), donate_argnums=0)
+                run = jax.jit(ours_runner(B, T, rb), donate_argnums=0)
                 rp_box = [jax.tree.map(jnp.copy, rp)]  # donated with the carry, so kept per case
 
-                def get(index=index, rp_box=rp_box):
-                    return (box[index], rp_box[0], jnp.float32(0))
+                def get(rp_box=rp_box):
+                    return (box["ours"], rp_box[0], jnp.float32(0))
 
-                def put(carry, index=index, rp_box=rp_box):
-                    box[index], rp_box[0] = carry[0], carry[1]
+                def put(carry, rp_box=rp_box):
+                    box["ours"], rp_box[0] = carry[0], carry[1]
 
-                note = f"searchsorted {method}" if method != "race" else "exponential race"
-                note += "" if index == "tree" else ", no block index"
-                note += f", impl={impl}" + (
-                    f" ({replay_impl_used(impl, method, index, box[index], B)})" if impl != "xla" else ""
-                )
-                cases.append(Case(f"ours {name}", note, run, get, put))
+                cases.append(Case(f"ours {name}", f"{buffer} buffer", run, get, put))
 
         if capacity <= args.vmap_max_capacity:
             names = list(replay.PRESETS)
@@ -313,11 +287,8 @@ def main() -> None:
                 stacked,
                 jnp.zeros(len(names)),
             )
-            vrun = jax.jit(
-                jax.vmap(ours_runner(B, T, methods[0]), in_axes=((0, 0, 0), None)), donate_argnums=0
-            )
-            note = f"searchsorted {methods[0]}"
-            cases.append(Case("ours, 4 presets vmapped (total)", note, vrun, *slot("vmap")))
+            vrun = jax.jit(jax.vmap(ours_runner(B, T), in_axes=((0, 0, 0), None)), donate_argnums=0)
+            cases.append(Case("ours, 4 presets vmapped (total)", "stratified buffer", vrun, *slot("vmap")))
 
         if not args.no_flashbax:
             buf, box["flashbax"], device = flashbax_setup(key, example, capacity, B)

@@ -2,13 +2,18 @@
 relative to a plain-uniform DQN step, decision latency, and (--table3) the wall-clock of Table 3's grid.
 
     python benchmarks/bench_train.py --agents 1,20,200 --steps 1000 --out DIR
+    python benchmarks/bench_train.py --agents "" --ratio-agents 20 --buffer stratified,pallas --out DIR
     python benchmarks/bench_train.py --table3 --out DIR          # 4 variants x 5 seeds x 1,000 episodes
 
 Every timing is the median of --repeats timed chunks after a warm-up chunk (compilation and buffer fill
-excluded); learning is on from the first timed step. Writes DIR/bench_train.{md,json}.
+excluded); learning is on from the first timed step. The SS-PER / uniform-DQN ratios time every buffer of
+--buffer and the uniform-buffer DQN step in interleaved rounds (one chunk of each per round), so a change of
+load on a shared machine hits all rows alike. Writes DIR/bench_train.{md,json}.
 """
 
 import argparse
+import importlib
+import importlib.util
 import json
 import os
 import statistics
@@ -21,10 +26,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from sspdqn_jax import replay, trainer  # noqa: E402
+from sspdqn_jax import replay, replay_uniform, trainer  # noqa: E402
 from sspdqn_jax.evaluate import decision_latency_ms  # noqa: E402
 
 VARIANTS = ("ss_per", "per", "ss", "dqn")
+# --buffer names: the library's buffer, and the opt-in accelerated one where this checkout has it (imported
+# only when asked for).
+BUFFERS = {"stratified": lambda: replay.STRATIFIED}
+if importlib.util.find_spec("sspdqn_jax.accel"):
+    BUFFERS["pallas"] = lambda: importlib.import_module("sspdqn_jax.accel").PALLAS
 
 
 def make_env(name: str, grid_size: int):
@@ -39,11 +49,10 @@ def make_env(name: str, grid_size: int):
     return env, lambda mode: env.make_params(reward_mode=mode, scenario="static", max_steps=500)
 
 
-def time_chunks(env, params_for, n_agents, steps, repeats, variants, impl="stratified"):
-    cfg = trainer.TrainConfig(
-        n_episodes=10**6, learning_starts=64, chunk_steps=steps, refresh_bank=False, replay_impl=impl
-    )
-    tr = trainer.make_train(env, cfg, params_for("shaped"))
+def compiled_chunk(env, params_for, n_agents, steps, variants, buffer=replay.STRATIFIED):
+    """(trainer, jitted vmapped chunk, its state after the warm-up chunk, hparams, warm-up seconds)."""
+    cfg = trainer.TrainConfig(n_episodes=10**6, learning_starts=64, chunk_steps=steps, refresh_bank=False)
+    tr = trainer.make_train(env, cfg, params_for("shaped"), buffer=buffer)
     hps = trainer.stack(
         [
             trainer.make_hparams(replay.PRESETS[variants[i % len(variants)]], params_for("shaped"))
@@ -56,19 +65,27 @@ def time_chunks(env, params_for, n_agents, steps, repeats, variants, impl="strat
     chunk = jax.jit(jax.vmap(tr.run_chunk), donate_argnums=0)
     state = chunk(state, hps)  # compile + warm-up (fills the buffer past learning_starts)
     jax.block_until_ready(state)
-    compile_s = time.perf_counter() - t0
+    return tr, chunk, state, hps, time.perf_counter() - t0
+
+
+def timed(chunk, state, hps):
+    t = time.perf_counter()
+    state = chunk(state, hps)
+    jax.block_until_ready(state)
+    return state, time.perf_counter() - t
+
+
+def time_chunks(env, params_for, n_agents, steps, repeats, variants):
+    tr, chunk, state, hps, compile_s = compiled_chunk(env, params_for, n_agents, steps, variants)
     times = []
     for _ in range(repeats):
-        t = time.perf_counter()
-        state = chunk(state, hps)
-        jax.block_until_ready(state)
-        times.append(time.perf_counter() - t)
+        state, t = timed(chunk, state, hps)
+        times.append(t)
     med = statistics.median(times)
     assert int(state.n_updates.min()) > 0
     return (
         dict(
             agents=n_agents,
-            impl=impl,
             variants=",".join(variants),
             steps=steps,
             median_s=med,
@@ -80,6 +97,33 @@ def time_chunks(env, params_for, n_agents, steps, repeats, variants, impl="strat
         tr,
         state,
     )
+
+
+def ratios(env, params_for, n_agents, steps, repeats, buffers):
+    """us per step of SS-PER by each named buffer and of DQN by the uniform buffer, in interleaved rounds;
+    each SS-PER row's ratio is its median over the uniform row's median (and the same for the minima)."""
+    rows = {"uniform_dqn": (replay_uniform.UNIFORM, ("dqn",))}
+    rows |= {name: (BUFFERS[name](), ("ss_per",)) for name in buffers}
+    boxes = {}
+    for name, (buf, variants) in rows.items():
+        tr, chunk, state, hps, compile_s = compiled_chunk(env, params_for, n_agents, steps, variants, buf)
+        boxes[name] = dict(chunk=chunk, state=state, hps=hps, times=[], first_chunk_s=compile_s, tr=tr)
+    for _ in range(repeats):
+        for box in boxes.values():
+            box["state"], t = timed(box["chunk"], box["state"], box["hps"])
+            box["times"].append(t / steps * 1e6)
+    out = {}
+    for name, box in boxes.items():
+        assert int(box["state"].n_updates.min()) > 0
+        out[name] = dict(median_us=statistics.median(box["times"]), min_us=min(box["times"]),
+                         first_chunk_s=box["first_chunk_s"])  # fmt: skip
+    u = out["uniform_dqn"]
+    for name in buffers:
+        out[name] |= dict(
+            ratio=out[name]["median_us"] / u["median_us"], ratio_min=out[name]["min_us"] / u["min_us"]
+        )
+    last = boxes[buffers[0]]
+    return dict(agents=n_agents, steps=steps, rounds=repeats, rows=out), last["tr"], last["state"]
 
 
 def table3(env, params_for, episodes):
@@ -102,14 +146,6 @@ def table3(env, params_for, episodes):
     )
 
 
-# (flag, replay_impl, what the report calls it) of the optional SS-PER rows.
-EXTRA_IMPLS = (
-    ("race", "stratified_race", "with the race sampler"),
-    ("xla", "stratified_xla", "by the XLA path, no compiled replay kernels"),
-    ("kernel", "stratified_kernel", "by the compiled replay kernels"),
-)
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", choices=["grid", "lidar"], default="grid")
@@ -118,17 +154,19 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=500, help="env steps per timed chunk")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--ratio-agents", type=int, default=20, help="agents for the SS-PER vs uniform-DQN ratio")
-    p.add_argument("--race", action="store_true", help="also time SS-PER with replay_impl=stratified_race")
-    p.add_argument("--xla", action="store_true", help="also time SS-PER with replay_impl=stratified_xla")
     p.add_argument(
-        "--kernel",
-        action="store_true",
-        help="also time SS-PER with replay_impl=stratified_kernel (C / Pallas)",
+        "--buffer",
+        default="stratified",
+        help=f"comma list of buffers to time SS-PER with, against the uniform-buffer DQN step: {tuple(BUFFERS)} "
+        "(pallas: sspdqn_jax.accel.PALLAS, a GPU only)",
     )
     p.add_argument("--table3", action="store_true", help="also time Table 3's grid end to end")
     p.add_argument("--table3-episodes", type=int, default=1000)
     p.add_argument("--out", default="benchmarks/out")
     args = p.parse_args(argv)
+    buffers = [b.strip() for b in args.buffer.split(",") if b.strip()]
+    if not buffers or any(b not in BUFFERS for b in buffers):
+        p.error(f"--buffer must be a comma list of {tuple(BUFFERS)}, got {args.buffer!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env, params_for = make_env(args.env, args.grid_size)
@@ -146,19 +184,7 @@ def main(argv=None):
         rows.append(r)
         print(json.dumps(r), flush=True)
     # The SS-PER step against the plainest DQN step (uniform ring buffer), same agent count.
-    ss, tr, state = time_chunks(env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",))
-    dq, _, _ = time_chunks(env, params_for, args.ratio_agents, args.steps, args.repeats, ("dqn",), "uniform")
-    ratio = dict(agents=args.ratio_agents, ss_per_us=ss["us_per_step"], uniform_dqn_us=dq["us_per_step"],
-                 ratio=ss["us_per_step"] / dq["us_per_step"])  # fmt: skip
-    # The same SS-PER step by other replay implementations, each against the same uniform-buffer DQN step.
-    extras = [(name, impl, text) for name, impl, text in EXTRA_IMPLS if getattr(args, name)]
-    for name, impl, _ in extras:
-        sx, _, _ = time_chunks(
-            env, params_for, args.ratio_agents, args.steps, args.repeats, ("ss_per",), impl
-        )
-        ratio.update(
-            {f"ss_per_{name}_us": sx["us_per_step"], f"{name}_ratio": sx["us_per_step"] / dq["us_per_step"]}
-        )
+    ratio, tr, state = ratios(env, params_for, args.ratio_agents, args.steps, args.repeats, buffers)
     print(json.dumps(ratio), flush=True)
     obs0, _ = env.reset(jax.random.key(0), params_for("shaped"))
     params0 = jax.tree.map(lambda x: x[0], state.params)
@@ -179,19 +205,20 @@ def main(argv=None):
             f"| {r['agents']} | {r['steps']} | {r['median_s']:.3f} | {r['agent_steps_per_s']:.0f} | "
             f"{r['us_per_step']:.0f} | {r['spread']:.2f} | {r['first_chunk_s']:.1f} |"
         )
+    u = ratio["rows"]["uniform_dqn"]
     lines += [
         "",
-        f"SS-PER train step vs uniform-buffer DQN step ({ratio['agents']} agents): {ratio['ss_per_us']:.0f} us vs "
-        f"{ratio['uniform_dqn_us']:.0f} us per step = **{ratio['ratio']:.2f}x**",
+        f"SS-PER train step vs uniform-buffer DQN step ({ratio['agents']} agents, {ratio['rounds']} interleaved "
+        f"rounds of {ratio['steps']} steps; uniform DQN {u['median_us']:.0f} us per step, min {u['min_us']:.0f}):",
         "",
+        "| SS-PER buffer | us / step (median) | min | ratio (medians) | ratio (minima) |",
+        "|---|---:|---:|---:|---:|",
         *(
-            line
-            for name, impl, text in extras
-            for line in (
-                f"... {text} ({impl}): {ratio[f'ss_per_{name}_us']:.0f} us = **{ratio[f'{name}_ratio']:.2f}x**",
-                "",
-            )
+            f"| {name} | {r['median_us']:.0f} | {r['min_us']:.0f} | **{r['ratio']:.2f}x** | {r['ratio_min']:.2f}x |"
+            for name, r in ratio["rows"].items()
+            if name != "uniform_dqn"
         ),
+        "",
         f"Decision latency (jitted greedy action, batch 1, dispatch included): **{latency:.3f} ms**",
     ]
     if t3:

@@ -11,7 +11,6 @@
 #   STAGE=gis SEEDS=20 bash benchmarks/gpu_paper_runs.sh  # the same with 20 seeds (pairs with the lidar20 runs)
 #   STAGE=grid20 bash benchmarks/gpu_paper_runs.sh   # grid, paper assignment, 20 seeds, alone (set no TL)
 #   STAGE=timing bash benchmarks/gpu_paper_runs.sh   # replay + train-step timings alone (no training runs)
-#   STAGE=profile bash benchmarks/gpu_paper_runs.sh  # per-kernel profile of the replay step, then STAGE=timing's
 # T: hard wall limit per run (s); TL: train.py --time-limit (training stops, agents are evaluated as they are).
 # STAGE=bench also times ./alt (another copy of the package, e.g. `git archive 11eae44`) if it exists.
 # Runs are written under /tmp/r and come back as one tarball per stage (the device returns at most 8 files).
@@ -25,12 +24,13 @@ R=/tmp/r; mkdir -p $R
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $R/gpu-$STAGE.txt 2>&1
 T=${T:-540}; TL=${TL:+--time-limit $TL}
 go() { name=$1; shift; echo "== $name: $*"; ( time timeout $T python train.py "$@" --out $R --run-name $name --no-progress --checkpoint-seconds 100000 $TL ) > $R/$name.log 2>&1; echo "$name rc=$?"; tail -n 4 $R/$name.log; }
-# replay_times LIMIT_S CAPACITIES [,EXTRA_METHODS]: bench_replay alone on the GPU (nothing else running), into $Q.
+# replay_times LIMIT_S CAPACITIES: bench_replay alone on the GPU (nothing else running), into $Q; the Pallas
+# buffer's row at capacities up to 65,536.
 Q=$R/bench
 replay_times() {
   ( unset XLA_PYTHON_CLIENT_MEM_FRACTION; mkdir -p $Q
     timeout $1 python benchmarks/bench_replay.py --capacities $2 --batch 64 --iters 200 --repeats 3 \
-      --methods compare_all,race,race:none${3:-} --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1
+      --buffer stratified${3:-} --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1
     echo "replay rc=$?"; grep "C=" $Q/replay.log )
 }
 # Two processes share the GPU (each step is launch-bound, so they overlap); neither may take all its memory.
@@ -58,8 +58,8 @@ case $STAGE in
     go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
     wait ;;
   replay)
-    # Replay timings only (ours incl. the race sampler, uniform, flashbax), for the last minutes of device time.
-    replay_times $T ${CAPS:-10000} ;;
+    # Replay timings only (ours by both buffers, uniform, flashbax), for the last minutes of device time.
+    replay_times $T ${CAPS:-10000} ,pallas ;;
   gis)
     # The global-IS ablation (results/README.md's hypothesis), paired by seed with paper-lidar-static/dynamic
     # (SEEDS=20: with paper-lidar-*-20seeds).
@@ -78,32 +78,22 @@ case $STAGE in
     for d in alt alt2; do  # other versions of the replay code (git archives), timed on the same machine
       [ -d $d ] || continue
       (cd $d && PYTHONPATH=/tmp/site:$PWD timeout 100 python benchmarks/bench_replay.py --capacities ${CAPS:-10000,1000000} \
-        --batch 64 --iters 200 --repeats 3 --methods compare_all --no-flashbax --vmap-max-capacity 0 \
+        --batch 64 --iters 200 --repeats 3 --no-flashbax --vmap-max-capacity 0 \
         --out $Q/replay-$d > $Q/replay-$d.log 2>&1); echo "replay $d rc=$?"
     done
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
-      --race --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
-    tail -n 30 $Q/*.log ;;
-  profile)
-    # Session 6: per-kernel GPU profile of the replay step, then the replay and train-step timings.
-    mkdir -p $Q
-    timeout 100 python benchmarks/gpu/check_kernels.py > $Q/check.log 2>&1; echo "check rc=$?"
-    timeout 150 python benchmarks/gpu/profile_replay.py --out $Q/profile > $Q/profile.log 2>&1; echo "profile rc=$?"
-    rm -rf $Q/profile/trace_*
-    replay_times 240 ${CAPS:-10000,1000000} ,compare_all@kernel
-    timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
-      --xla --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
+      --buffer stratified,pallas --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 30 $Q/*.log ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
-    replay_times 200 10000,1000000 ,scan_unrolled
+    replay_times 200 10000,1000000
     if [ -d alt ]; then  # another version of the package (e.g. git archive 11eae44) timed on the same machine
       (cd alt && PYTHONPATH=/tmp/site:$PWD timeout 90 python benchmarks/bench_replay.py --capacities 10000,1000000 \
-        --batch 64 --iters 200 --repeats 5 --methods compare_all --no-flashbax --vmap-max-capacity 0 \
+        --batch 64 --iters 200 --repeats 5 --no-flashbax --vmap-max-capacity 0 \
         --out $Q/replay-alt > $Q/replay-alt.log 2>&1); echo "replay alt rc=$?"
     fi
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
-      --race --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
+      --buffer stratified,pallas --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 40 $Q/*.log
     export XLA_PYTHON_CLIENT_MEM_FRACTION=0.3
     go paper-lidar-static-20seeds --preset paper --env lidar --scenario static --reward-modes shaped --seeds 20 &

@@ -10,18 +10,18 @@ masses are summed afresh from stored leaves or block sums. Everything is a pytre
 a traced leaf of `ReplayParams`, so all variants share one compiled, vmappable program.
 
 Design choices (quota rule, eq. (2) fallback, re-tiering, IS options) are argued in docs/replay.md.
+`STRATIFIED` bundles the buffer functions as one value (`Buffer`), the form the trainer takes.
 """
 
-import functools
 import math
 import operator
-from typing import Any
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from sspdqn_jax import replay_gpu, replay_kernel, threefry
 from sspdqn_jax.replay_params import (
     IS_MODES,
     NUM_TIERS,
@@ -43,6 +43,8 @@ __all__ = [
     "TIER_H",
     "TIER_L",
     "TIER_M",
+    "STRATIFIED",
+    "Buffer",
     "ReplayParams",
     "ReplayState",
     "Sample",
@@ -64,10 +66,7 @@ __all__ = [
 ]
 
 _FLAT, _FIXED, _DYNAMIC = RATIO_MODES["flat"], RATIO_MODES["fixed"], RATIO_MODES["dynamic"]
-_IS_OFF, _IS_TIER, _IS_GLOBAL = IS_MODES["off"], IS_MODES["tier"], IS_MODES["global"]
-_SEARCH_METHODS = ("scan", "scan_unrolled", "sort", "compare_all", "race")
-_INDEXES = ("tree", "none")
-_IMPLS = ("auto", "xla", "kernel")
+_IS_OFF, _IS_GLOBAL = IS_MODES["off"], IS_MODES["global"]
 # Up to this many slots (the paper's 10k included) a write recomputes every block sum with one matrix-vector
 # product instead of gathering, summing and scattering the rows it touched: fewer, cheaper kernels.
 _WHOLE_REFRESH_MAX = 65_536
@@ -90,9 +89,6 @@ class ReplayState:
       count: i32[] number of valid slots, min(total added, C).
       max_priority: f32[] largest priority seen so far (initial priority of new transitions, step 4).
       tier_mean_td: f32[3] mean |delta| per tier over the last updated mini-batch (eq. 2 input).
-      index: static. "tree": block sums are kept (tree descent, any search method); "none": no block sums
-        (block_mass is empty, tier masses are reduced from `pa` when needed, writes are cheaper);
-        only `search_method="race"` can sample it. Made for accelerators at small capacity.
     """
 
     storage: Any
@@ -104,7 +100,6 @@ class ReplayState:
     count: jax.Array
     max_priority: jax.Array
     tier_mean_td: jax.Array
-    index: str = struct.field(pytree_node=False, default="tree")
 
 
 @struct.dataclass
@@ -126,20 +121,14 @@ def capacity_of(state: ReplayState) -> int:
     return int(jax.tree.leaves(state.storage)[0].shape[0])
 
 
-def init(
-    example_transition: Any, capacity: int = 10_000, fanout: int | None = None, index: str = "tree"
-) -> ReplayState:
+def init(example_transition: Any, capacity: int = 10_000, fanout: int | None = None) -> ReplayState:
     """Empty buffer for transitions shaped like `example_transition` (ONE transition, no batch axis).
 
     `fanout` k (static) defaults to the smallest k with k^4 >= capacity (10 at 10k, 32 at 1M): blocks hold
     k^2 slots, n_blocks = k * ceil(C / k^3), so every search level chooses among at most k children.
-    `index` (static): "tree" (default) keeps exact per-block sums for the tree descent; "none" keeps none
-    and samples only by `search_method="race"` (see `ReplayState.index`).
     """
     if not isinstance(capacity, int) or capacity < 1:
         raise ValueError(f"capacity must be an int >= 1, got {capacity!r}")
-    if index not in _INDEXES:
-        raise ValueError(f"index must be one of {_INDEXES}, got {index!r}")
     if fanout is None:
         fanout = max(2, math.ceil(capacity**0.25))
         while (fanout - 1) ** 4 >= capacity and fanout > 2:
@@ -159,13 +148,12 @@ def init(
         storage=storage,
         priority=jnp.zeros((n_blocks, block_size), jnp.float32),
         pa=jnp.zeros((NUM_TIERS, n_blocks, block_size), jnp.float32),
-        block_mass=jnp.zeros((NUM_TIERS, n_blocks if index == "tree" else 0), jnp.float32),
+        block_mass=jnp.zeros((NUM_TIERS, n_blocks), jnp.float32),
         tier_count=jnp.zeros((NUM_TIERS,), jnp.int32),
         insert_pos=jnp.zeros((), jnp.int32),
         count=jnp.zeros((), jnp.int32),
         max_priority=jnp.ones((), jnp.float32),
         tier_mean_td=jnp.ones((NUM_TIERS,), jnp.float32),
-        index=index,
     )
 
 
@@ -191,47 +179,8 @@ def _alpha_power(p: jax.Array, alpha: jax.Array) -> jax.Array:
 
 def _row_sums(x: jax.Array) -> jax.Array:
     """Sums over the last axis as a matrix-vector product with ones: on XLA:CPU one dot costs a fraction of
-    the library reduction a `jnp.sum` becomes (benchmarks/RESULTS-replay.md, session 5)."""
+    the library reduction a `jnp.sum` becomes."""
     return jnp.dot(x, jnp.ones((x.shape[-1],), x.dtype), precision=jax.lax.Precision.HIGHEST)
-
-
-def _uniform_cpu(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
-    """`jax.random.uniform(key, shape)` for a threefry key, bit for bit, in a few fused kernels.
-
-    jax lowers threefry on CPU to a rolled loop of ~200 tiny thunks (~10 us a call on XLA:CPU, a tenth of
-    the whole replay step); unrolled it is one fusion. The scatter into a zero buffer is there to
-    materialise the words once: XLA:CPU drops optimisation barriers and would otherwise fuse the whole hash
-    into every consumer, even into every element of a gather (5x slower, measured).
-    """
-    data = _key_words(key)
-    n = math.prod(shape)
-    counter = jnp.arange(n, dtype=jnp.uint32)  # jax's partitionable counters: (hi, lo) = (0, i)
-    b1, b2 = threefry.threefry2x32(data[0], data[1], jnp.zeros((n,), jnp.uint32), counter)
-    bits = jnp.zeros((n,), jnp.uint32).at[counter].set(b1 ^ b2, unique_indices=True).reshape(shape)
-    return threefry.bits_to_uniform(bits)
-
-
-def _key_words(key: jax.Array) -> jax.Array:
-    """u32[2] words of a threefry key, typed (jax.random.key) or raw (jax.random.PRNGKey)."""
-    return jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
-
-
-def _plain_threefry(key: jax.Array, n: int) -> bool:
-    """Static: `key` is a threefry key with jax's partitionable counters and n draws fit in 32-bit
-    counters, so its uniforms can be computed by hand (`_uniform_cpu`, the CPU kernel)."""
-    typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
-    threefry = "threefry" in str(jax.random.key_impl(key)) if typed else key.shape == (2,)
-    return threefry and jax.config.jax_threefry_partitionable and n < 2**32
-
-
-def _uniform(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
-    """f32[shape] uniforms in [0, 1), always equal to `jax.random.uniform(key, shape)`; on CPU, for the
-    default threefry key with partitionable counters, computed by `_uniform_cpu`."""
-    if not _plain_threefry(key, math.prod(shape)):
-        return jax.random.uniform(key, shape)
-    return jax.lax.platform_dependent(
-        key, cpu=lambda k: _uniform_cpu(k, shape), default=lambda k: jax.random.uniform(k, shape)
-    )
 
 
 def _refresh_blocks(state: ReplayState, tiers: jax.Array, blocks: jax.Array) -> ReplayState:
@@ -243,8 +192,6 @@ def _refresh_blocks(state: ReplayState, tiers: jax.Array, blocks: jax.Array) -> 
     (reads fewer leaves then and keeps a big `add` within memory); both are static facts of the shapes.
     """
     _, n_blocks, bs = state.pa.shape
-    if state.index == "none":
-        return state
     if blocks.shape[0] >= NUM_TIERS * n_blocks or n_blocks * bs <= _WHOLE_REFRESH_MAX:
         return state.replace(block_mass=_row_sums(state.pa))
     r = tiers * n_blocks + blocks
@@ -325,7 +272,6 @@ def update_priorities(
     td_errors: jax.Array,
     params: ReplayParams,
     tiers: jax.Array | None = None,
-    impl: str = "auto",
 ) -> ReplayState:
     """Table 1 step 9: p_i = |delta_i| + epsilon for the sampled slots, and eq. (2)'s input.
 
@@ -335,45 +281,19 @@ def update_priorities(
     slots' tiers before this update; entries < 0 also mean that); a tier absent from the mini-batch keeps its
     previous mean.
     A slot drawn several times takes the TD error of its last draw; unwritten slots are left alone.
-    `impl` (static): "auto" (the compiled kernel of the backend where it applies, else XLA), "xla" or
-    "kernel" (error where it does not apply); both compute the same update (block sums may differ in the
-    last bit: the kernel sums a block's leaves left to right).
     """
     indices = jnp.asarray(indices, jnp.int32)
-    td_errors = jnp.asarray(td_errors, jnp.float32)
-    n = indices.shape[0]
-    gpu_fits = n <= replay_gpu.MAX_UPDATE and replay_gpu.fits(math.isqrt(state.priority.shape[1]), n)
-    branches = _kernel_branches(impl, state, n <= replay_kernel.MAX_UPDATE, gpu_fits, "update")
-    if branches:
-        tiers_in = jnp.full(indices.shape, -1, jnp.int32) if tiers is None else jnp.asarray(tiers, jnp.int32)
-        args = (state, indices, td_errors, tiers_in, params)
-        fns = {p: functools.partial(_update_kernel, backend=p) for p in branches}
-        return jax.lax.platform_dependent(*args, **fns, default=_update_xla)
-    return _update_xla(state, indices, td_errors, tiers, params)
-
-
-def _update_kernel(state, indices, td, tiers, params, backend, interpret=False) -> ReplayState:
-    """update_priorities by the compiled kernel of `backend` ("cpu": C, "cuda": Pallas)."""
-    prm = [params.alpha, params.epsilon, params.tau_h, params.tau_l, params.retier]
-    if backend == "cpu":
-        call, prm = replay_kernel.update_call, _f32_vector(prm)
-    else:  # the Pallas kernel takes them as separate inputs (no stacking kernel on a GPU)
-        call = functools.partial(replay_gpu.update_call, interpret=interpret)
-    prio, pa, bm, tc, mp, mt = call(
-        state.priority, state.pa, state.block_mass, state.tier_count, state.max_priority,
-        state.tier_mean_td, indices, td, tiers, prm,
-    )  # fmt: skip
-    return state.replace(priority=prio, pa=pa, block_mass=bm, tier_count=tc, max_priority=mp, tier_mean_td=mt)
-
-
-def _update_xla(state, indices, td, tiers, params) -> ReplayState:
-    d = jnp.abs(td)
+    d = jnp.abs(jnp.asarray(td_errors, jnp.float32))
     n_blocks, bs = state.priority.shape
     b, s = indices // bs, indices % bs
     column = state.pa[:, b, s] > 0  # [3, n]
     was_valid = jnp.any(column, axis=0)
     cur_tier = jnp.argmax(column, axis=0).astype(jnp.int32)
-    old_tier = cur_tier if tiers is None else jnp.where(tiers < 0, cur_tier, jnp.asarray(tiers, jnp.int32))
+    if tiers is None:
+        old_tier = cur_tier
+    else:
+        tiers = jnp.asarray(tiers, jnp.int32)
+        old_tier = jnp.where(tiers < 0, cur_tier, tiers)
     # Eq. (2) input: mean |delta| of each tier over this mini-batch (draws from unwritten slots ignored).
     onehot = (old_tier[:, None] == jnp.arange(NUM_TIERS)) & was_valid[:, None]
     n_t = jnp.sum(onehot, axis=0)
@@ -400,8 +320,6 @@ def tier_sizes(state: ReplayState) -> jax.Array:
 
 def tier_masses(state: ReplayState) -> jax.Array:
     """f32[3] sum of p^alpha over each tier."""
-    if state.index == "none":
-        return jnp.sum(state.pa, axis=(1, 2))
     return jnp.sum(state.block_mass, axis=1)
 
 
@@ -475,8 +393,7 @@ def _prefix(x: jax.Array) -> jax.Array:
     """Inclusive prefix sums along the last axis of a short row (n <= fan-out), as a sequential chain.
 
     A chain c_j = c_{j-1} + x_j is monotone under IEEE rounding (x_j >= 0), and c_j == c_{j-1} exactly when
-    x_j == 0; `_choose` relies on both. XLA:CPU keeps the chain as ~n tiny fusions; a reduce_window
-    cumsum (bitwise equal for n <= 16 there) was measured no faster (benchmarks/RESULTS-replay.md).
+    x_j == 0; `_choose` relies on both.
     """
     out = [x[..., 0]]
     for j in range(1, x.shape[-1]):
@@ -484,49 +401,32 @@ def _prefix(x: jax.Array) -> jax.Array:
     return jnp.stack(out, axis=-1)
 
 
-def _choose(x: jax.Array, u: jax.Array, method: str) -> jax.Array:
+def _choose(x: jax.Array, u: jax.Array) -> jax.Array:
     """Inverse CDF per row: for masses x f32[B, n] >= 0 and u f32[B] in [0, 1), child i with probability
     x[i] / sum(x) (up to float32 rounding of n <= k terms).
 
     i = #{j : c_j <= u * c_last}, clamped to the first j with c_j == c_last. With a monotone chain c this
     always gives c_i > c_{i-1}, i.e. x[i] > 0, even when u * total rounds up to the total, so a zero-mass
-    child is never chosen when the row has any mass; an all-zero row gives 0. "compare_all" counts in
-    one fused pass; other methods go through jnp.searchsorted.
+    child is never chosen when the row has any mass; an all-zero row gives 0. Both counts are one fused
+    compare-and-count pass over the row (rows are at most k <= ~32 long).
     """
     cs = _prefix(x)
     total = cs[:, -1]
     target = u * total
-    if method == "compare_all":
-        i = jnp.sum(cs <= target[:, None], axis=1, dtype=jnp.int32)
-        last = jnp.sum(cs < total[:, None], axis=1, dtype=jnp.int32)
-    else:
-        search = jax.vmap(lambda c, v, side: jnp.searchsorted(c, v, side=side, method=method), (0, 0, None))
-        i, last = search(cs, target, "right"), search(cs, total, "left")
+    i = jnp.sum(cs <= target[:, None], axis=1, dtype=jnp.int32)
+    last = jnp.sum(cs < total[:, None], axis=1, dtype=jnp.int32)
     return jnp.minimum(i, last).astype(jnp.int32)
 
 
-def sample(
-    key: jax.Array,
-    state: ReplayState,
-    batch_size: int,
-    params: ReplayParams,
-    search_method: str = "compare_all",
-    impl: str = "auto",
-) -> Sample:
+def sample(key: jax.Array, state: ReplayState, batch_size: int, params: ReplayParams) -> Sample:
     """Draws `batch_size` (static) transitions with replacement (Table 1 steps 5-7).
 
     Stratified modes: tier j gets `tier_quotas(tier_ratios(...))[j]` draws; flat mode: each draw picks a tier
     in proportion to its p^alpha mass, which is exactly a draw by p^alpha over the whole buffer. Inside the
-    tier a slot is drawn with probability p_i^alpha / sum_{k in D_j} p_k^alpha (two-level search, two
-    independent uniforms). Only valid slots of non-empty tiers are ever drawn. On an empty buffer the
-    indices are 0 and the weights 0 (check `can_sample` first). `search_method` (static): "compare_all"
-    (default, one fused compare-and-count pass, good on CPU and GPU for ~sqrt(C)-long rows) or a
-    `jnp.searchsorted` method ("scan", "scan_unrolled", "sort").
-    `impl` (static): "auto" (default: the compiled kernels for the default search with a threefry key, C
-    on a CPU (`replay_kernel`), Pallas on a GPU (`replay_gpu`, where the shapes fit); the XLA path
-    otherwise), "xla", or "kernel" (error where it does not apply). Both
-    draw the same indices from the same key and state (the kernel sums block masses left to right, so a
-    draw can differ where a uniform falls within float rounding of a boundary).
+    tier a slot is drawn with probability p_i^alpha / sum_{k in D_j} p_k^alpha by descending the implicit
+    tree (group of k blocks, block, sub-block of k slots, slot), one independent uniform per level. Only
+    valid slots of non-empty tiers are ever drawn. On an empty buffer the indices are 0 and the weights 0
+    (check `can_sample` first).
     """
     cap = capacity_of(state)
     try:
@@ -537,99 +437,33 @@ def sample(
         ) from None
     if not (1 <= batch_size <= cap):
         raise ValueError(f"batch_size must be an int in [1, capacity={cap}], got {batch_size!r}")
-    if search_method not in _SEARCH_METHODS:
-        raise ValueError(f"search_method must be one of {_SEARCH_METHODS}, got {search_method!r}")
-    if search_method == "race":
-        _kernel_branches(impl, state, False, False, "sample with search_method='race'")
-        return _sample_race(key, state, batch_size, params)
-    if state.index == "none":
-        raise ValueError(
-            f'a buffer made with index="none" samples only with search_method="race", got {search_method!r}'
-        )
     n_blocks, bs = state.priority.shape
     k = math.isqrt(bs)
-    fits = search_method == "compare_all" and _plain_threefry(key, 5 * batch_size)
-    cpu_fits = fits and max(k, n_blocks // k) <= replay_kernel.MAX_ROW
-    gpu_fits = fits and replay_gpu.fits(k, batch_size)
-    what = "sample (needs search_method='compare_all' and a threefry key)"
-    branches = _kernel_branches(impl, state, cpu_fits, gpu_fits, what)
-    if branches:
-        fns = {p: functools.partial(_draw_kernel, batch_size=batch_size, backend=p) for p in branches}
-        xla = functools.partial(_draw_tree, batch_size=batch_size, search_method=search_method)
-        indices, weights, tiers = jax.lax.platform_dependent(key, state, params, **fns, default=xla)
-    else:
-        indices, weights, tiers = _draw_tree(key, state, params, batch_size, search_method)
-    return _gather(state, indices, weights, tiers)
-
-
-def _kernel_branches(impl: str, state: ReplayState, cpu_fits: bool, gpu_fits: bool, what: str) -> tuple:
-    """Static choice of compiled kernels: the platforms ("cpu": C via XLA FFI, "cuda": Pallas/Triton) whose
-    kernel runs this call; the others (and every platform when empty) take the XLA path. `*_fits`: the
-    call's shapes and options are ones that kernel handles. "auto" uses the default backend's kernel only,
-    so a program never carries a custom call for another platform; "kernel" demands it. On a GPU "auto"
-    takes the Pallas kernels of the default "grid" design (`replay_gpu.auto`: correct, 2x faster than the
-    XLA path on an H100 and ~1.5 s to compile); SSPDQN_GPU_KERNEL=0 turns that off (docs/replay.md)."""
-    if impl not in _IMPLS:
-        raise ValueError(f"impl must be one of {_IMPLS}, got {impl!r}")
-    if impl == "xla" or state.index != "tree":
-        if impl == "kernel":
-            raise ValueError(f'impl="kernel" cannot {what} on a buffer made with index="none"')
-        return ()
-    backend = jax.default_backend()
-    cpu = cpu_fits and backend == "cpu" and replay_kernel.available()
-    gpu = gpu_fits and backend == "gpu" and (impl == "kernel" or replay_gpu.auto())
-    if impl == "kernel" and not (cpu or gpu):
-        if backend == "cpu" and cpu_fits:
-            raise RuntimeError(f'impl="kernel": CPU kernels {replay_kernel.status()}')
-        raise ValueError(f'impl="kernel" cannot {what} with these shapes or options on {backend}')
-    return ("cpu",) * cpu + ("cuda",) * gpu
-
-
-def _draw_kernel(key, state, params, batch_size, backend, interpret=False):
-    """(indices, weights, tiers) by the compiled kernel of `backend` ("cpu": C, "cuda": Pallas)."""
-    prm = (params.ratio_mode, params.fixed_ratios, params.rho_min, params.is_mode, params.beta)
-    if backend == "cpu":
-        call, prm = replay_kernel.sample_call, _f32_vector(prm)
-    else:  # the Pallas kernel takes them as separate inputs (no stacking kernel on a GPU)
-        call = functools.partial(replay_gpu.sample_call, interpret=interpret)
-    return call(
-        _key_words(key).astype(jnp.uint32), state.pa, state.block_mass, state.tier_count, state.count,
-        state.tier_mean_td, prm, batch_size,
-    )  # fmt: skip
-
-
-def _f32_vector(values) -> jax.Array:
-    """The C kernels' parameter vector: the values (scalars or vectors, any dtype) raveled into one f32[n]."""
-    return jnp.concatenate([jnp.ravel(v).astype(jnp.float32) for v in values])
-
-
-def _draw_tree(key, state, params, batch_size, search_method):
-    """(indices, weights, tiers) by the XLA tree descent (see `sample`)."""
-    n_blocks, bs = state.priority.shape
-    k = math.isqrt(bs)
-    u = _uniform(key, (5, batch_size))  # tier (flat mode), group, block, sub-block, slot
+    u = jax.random.uniform(key, (5, batch_size))  # tier (flat mode), group, block, sub-block, slot
     mass = tier_masses(state)
     q = tier_quotas(tier_ratios(state, params), batch_size)
     flat = params.ratio_mode == _FLAT
 
     # Tier of each draw: deterministic quotas (H first), or proportional to mass in flat mode.
     strat_tier = _quota_tiers(q, batch_size)
-    flat_tier = _choose(jnp.broadcast_to(mass, (batch_size, NUM_TIERS)), u[0], search_method)
+    flat_tier = _choose(jnp.broadcast_to(mass, (batch_size, NUM_TIERS)), u[0])
     tiers = jnp.where(flat, flat_tier, strat_tier)
 
     # Descend the implicit tree: group of k blocks, block, sub-block of k slots, slot. Every level's child
     # masses are summed from exact stored values (block sums or leaves), so no error accumulates.
     bm = state.block_mass.reshape(NUM_TIERS, n_blocks // k, k)  # [3, groups, k]
-    group = _choose(jnp.sum(bm, axis=-1)[tiers], u[1], search_method)
-    blocks = group * k + _choose(bm[tiers, group], u[2], search_method)
+    group = _choose(jnp.sum(bm, axis=-1)[tiers], u[1])
+    blocks = group * k + _choose(bm[tiers, group], u[2])
     rows = jnp.take(state.pa.reshape(NUM_TIERS * n_blocks, bs), tiers * n_blocks + blocks, axis=0)
     rows = rows.reshape(batch_size, k, k)  # zero outside the draw's tier
-    sub = _choose(jnp.sum(rows, axis=-1), u[3], search_method)
+    sub = _choose(jnp.sum(rows, axis=-1), u[3])
     leaves = jnp.take_along_axis(rows, sub[:, None, None], axis=1)[:, 0]  # [B, k]
-    pos = _choose(leaves, u[4], search_method)
+    pos = _choose(leaves, u[4])
     indices = blocks * bs + sub * k + pos
     pa_i = jnp.take_along_axis(leaves, pos[:, None], axis=1)[:, 0]
-    return indices, _is_weights(state, params, batch_size, q, tiers, pa_i), tiers
+    weights = _is_weights(state, params, batch_size, q, tiers, pa_i)
+    transitions = jax.tree.map(lambda x: x[indices], state.storage)
+    return Sample(transitions=transitions, indices=indices, weights=weights, tiers=tiers)
 
 
 def _quota_tiers(q: jax.Array, batch_size: int) -> jax.Array:
@@ -639,7 +473,7 @@ def _quota_tiers(q: jax.Array, batch_size: int) -> jax.Array:
 
 
 def _is_weights(state, params, batch_size, q, tiers, pa_i) -> jax.Array:
-    """f32[B] importance weights of a drawn batch (shared by the XLA samplers; the kernel does the same)."""
+    """f32[B] importance weights of a drawn batch: eq. (5), or the global correction (see `sample`)."""
     mass, sizes = tier_masses(state), tier_sizes(state)
     total = jnp.sum(mass)
     flat = params.ratio_mode == _FLAT
@@ -658,36 +492,21 @@ def _is_weights(state, params, batch_size, q, tiers, pa_i) -> jax.Array:
     return (jnp.where(params.is_mode == _IS_OFF, 1.0, w) * ok).astype(jnp.float32)
 
 
-def _gather(state, indices, weights, tiers) -> Sample:
-    transitions = jax.tree.map(lambda x: x[indices], state.storage)
-    return Sample(transitions=transitions, indices=indices, weights=weights, tiers=tiers)
+class Buffer(NamedTuple):
+    """A replay buffer as a value: its pure functions, with `replay`'s signatures.
 
-
-def _sample_race(key: jax.Array, state: ReplayState, batch_size: int, params: ReplayParams) -> Sample:
-    """The same law as the tree descent, drawn by an exponential race over the whole buffer.
-
-    Draw b of tier t wins slot argmax_i log(pa_i) - log(E_bi) over the slots of tier t (every valid slot in
-    flat mode), E_bi ~ Exp(1) i.i.d.: the winner is i with probability pa_i / sum_{tier} pa exactly (the
-    Gumbel-max trick), with only relative rounding (no ulp-of-the-total error as in a global cumsum). It is
-    O(B C) work but a single fused pass with no sequential levels, meant for accelerators at small C
-    (10k: 64 x 10k scores per batch; on an H100 8-15 % faster than the tree alone but slower inside the
-    vmapped train step, benchmarks/RESULTS-replay.md). E = -log1p(-v) with v built from 32 random bits, so
-    small E (the winners) keep full relative precision down to 2^-33.
+    The trainer takes one (`trainer.make_train(..., buffer=...)`), so an implementation is chosen by the
+    value passed, never by a flag or an environment variable. `STRATIFIED` is this module;
+    `replay_uniform.UNIFORM` is the plain uniform baseline.
     """
-    n_blocks, bs = state.priority.shape
-    pa = state.pa.reshape(NUM_TIERS, n_blocks * bs)
-    q = tier_quotas(tier_ratios(state, params), batch_size)
-    flat = params.ratio_mode == _FLAT
-    strat_tier = _quota_tiers(q, batch_size)
-    # Mass row each draw competes over: its tier's row, or the sum of the three (one is non-zero) if flat.
-    use = flat | (strat_tier[:, None] == jnp.arange(NUM_TIERS))  # [B, 3]
-    row = sum(jnp.where(use[:, t, None], pa[t][None, :], 0.0) for t in range(NUM_TIERS))  # [B, P]
-    bits = jax.random.bits(key, row.shape, jnp.uint32)
-    v = (bits.astype(jnp.float32) + 0.5) * jnp.float32(2.0**-32)
-    score = jnp.where(row > 0, jnp.log(row) - jnp.log(-jnp.log1p(-v)), -jnp.inf)
-    indices = jnp.argmax(score, axis=1).astype(jnp.int32)
-    column = pa[:, indices]  # [3, B]
-    pa_i = jnp.sum(column, axis=0)
-    slot_tier = jnp.argmax(column > 0, axis=0).astype(jnp.int32)
-    tiers = jnp.where(flat, slot_tier, strat_tier)
-    return _gather(state, indices, _is_weights(state, params, batch_size, q, tiers, pa_i), tiers)
+
+    init: Callable[..., Any]  # (example_transition, capacity) -> state
+    add: Callable[..., Any]  # (state, transitions, td_errors, params) -> state
+    sample: Callable[..., Sample]  # (key, state, batch_size, params) -> Sample
+    update_priorities: Callable[..., Any]  # (state, indices, td_errors, params, tiers=None) -> state
+    tier_sizes: Callable[..., jax.Array]  # state -> i32[3]
+    tier_ratios: Callable[..., jax.Array]  # (state, params) -> f32[3]
+
+
+STRATIFIED = Buffer(init, add, sample, update_priorities, tier_sizes, tier_ratios)
+"""The three-tier stratified prioritized buffer of this module: every variant, the default everywhere."""

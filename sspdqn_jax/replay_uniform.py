@@ -2,8 +2,9 @@
 
 The stratified buffer (`replay.py`) runs every variant, DQN included, through one program, so inside a sweep
 all variants cost the same. To measure what stratification and prioritization add over the simplest possible
-replay, `TrainConfig(replay_impl="uniform")` swaps in this module: uniform sampling of valid slots, unit
-weights, no priorities or tiers (every transition counts as tier L). Only the `dqn` preset means anything here.
+replay, `trainer.make_train(..., buffer=replay_uniform.UNIFORM)` swaps in this module: uniform sampling of
+valid slots, unit weights, no priorities or tiers (every transition counts as tier L). Only the `dqn` preset
+means anything here.
 """
 
 from typing import Any
@@ -12,7 +13,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from sspdqn_jax.replay import Sample
+from sspdqn_jax.replay import Buffer, Sample
 
 
 @struct.dataclass
@@ -67,3 +68,7 @@ def tier_sizes(state: UniformState) -> jax.Array:
 def tier_ratios(state: UniformState, params: Any = None) -> jax.Array:
     del state, params
     return jnp.array([0.0, 0.0, 1.0], jnp.float32)
+
+
+UNIFORM = Buffer(init, add, sample, update_priorities, tier_sizes, tier_ratios)
+"""The plain uniform ring buffer as a `replay.Buffer` value."""

@@ -1,18 +1,18 @@
 """The fused Double-DQN trainer: act, env step, insert, sample, update, priority update and target sync in one
 jitted step carried by `lax.scan`; one agent per call, vmapped over (variant x reward mode x seed) agents.
 
-    trainer = make_train(env, config)
+    trainer = make_train(env, config)                        # buffer=replay.STRATIFIED (the default)
     state = jax.vmap(trainer.init)(hparams, keys)            # hparams: stacked HParams, one per agent
     state = jax.jit(jax.vmap(trainer.run_chunk))(state, hparams)   # as many chunks as needed
     state = jax.jit(jax.vmap(trainer.train))(hparams, keys)  # or the whole run as one while_loop
 
 Static (shapes, Python control flow) lives in `TrainConfig`; everything a sweep varies (the replay variant, the
 reward mode and the other env params, learning rate, discount) is traced data in `HParams`, so Table 3's grid
-is one compiled program. The library never branches on a variant's name.
+is one compiled program. The library never branches on a variant's name. The replay buffer is a value
+(`replay.Buffer`: its pure functions), passed to `make_train`.
 """
 
 import dataclasses
-import functools
 from typing import Any, NamedTuple
 
 import jax
@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from sspdqn_jax import losses, replay, replay_uniform
+from sspdqn_jax import losses, replay
 from sspdqn_jax.networks import make_network
 
 
@@ -53,15 +53,6 @@ class TrainConfig:
     """IS exponent annealed linearly in the episode index from beta_start to beta_end (Table 2)."""
     refresh_bank: bool = True
     """Regenerate the env's map bank (if it has one) at the start of every chunk."""
-    replay_impl: str = "stratified"
-    """"stratified" (replay.py: every variant, tree descent over exact block sums, by the compiled kernels
-    where they apply, C on CPU and Pallas on GPU, else the XLA path; docs/replay.md), "stratified_xla" (the
-    same, always by the XLA path: the reference the kernels are tested against), "stratified_kernel" (the
-    same, always by the backend's compiled kernels; an error where none applies), "stratified_race"
-    (replay.py, the same law drawn by an exponential race over the whole buffer with no block index: fewer,
-    wider kernels, for accelerators at small capacity) or "uniform" (replay_uniform.py: a plain uniform
-    buffer, the baseline for measuring what stratification and prioritization cost; only the dqn preset is
-    meaningful)."""
 
     def __post_init__(self):
         _check_int("n_episodes", self.n_episodes, 1)
@@ -84,11 +75,6 @@ class TrainConfig:
             raise ValueError(f"eps_end={self.eps_end} must be <= eps_start={self.eps_start}")
         if self.eps_decay == 0.0:
             raise ValueError("eps_decay must be in (0, 1]")
-        if self.replay_impl not in REPLAY_IMPLS:
-            raise ValueError(f"replay_impl={self.replay_impl!r} must be one of {REPLAY_IMPLS}")
-
-
-REPLAY_IMPLS = ("stratified", "stratified_xla", "stratified_kernel", "stratified_race", "uniform")
 
 
 def _check_int(name: str, v: Any, lo: int, lo_name: str | None = None) -> None:
@@ -188,7 +174,7 @@ class AgentState:
     params: Any
     target_params: Any
     opt_state: Any
-    buffer: Any  # replay.ReplayState (or replay_uniform.UniformState)
+    buffer: Any  # the buffer's state: replay.ReplayState (or replay_uniform.UniformState)
     env_params: Any
     env_state: Any  # batched over n_envs
     obs: Any  # batched over n_envs
@@ -229,10 +215,20 @@ def _tree_where(cond, a, b):
     return jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)
 
 
-def make_train(env, config: TrainConfig, example_env_params: Any | None = None) -> Trainer:
-    """Build the pure functions of one agent's training run on `env` (any env of docs/architecture.md)."""
+def make_train(
+    env, config: TrainConfig, example_env_params: Any | None = None, buffer: replay.Buffer = replay.STRATIFIED
+) -> Trainer:
+    """Build the pure functions of one agent's training run on `env` (any env of docs/architecture.md).
+
+    `buffer` is the replay buffer as a value: `replay.STRATIFIED` (every variant; the default) or another
+    `replay.Buffer` with the same functions (e.g. `replay_uniform.UNIFORM`, the plain baseline).
+    """
     if not isinstance(config, TrainConfig):
         raise TypeError("config must be a TrainConfig")
+    if not isinstance(buffer, replay.Buffer):
+        raise TypeError(
+            f"buffer must be a replay.Buffer (e.g. replay.STRATIFIED), got {type(buffer).__name__}"
+        )
     env_params0 = example_env_params if example_env_params is not None else env.default_params
     obs0, _ = env.reset(jax.random.key(0), env_params0)
     network = make_network(obs0, env.num_actions)
@@ -247,15 +243,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         terminated=jnp.zeros((), bool),
     )
     has_bank = hasattr(env, "refresh_bank")
-    rb = replay_uniform if config.replay_impl == "uniform" else replay
-    init_buffer, sample_batch, update_buffer = rb.init, rb.sample, rb.update_priorities
-    if config.replay_impl == "stratified_race":  # same buffer API; no block index, batches by the race
-        init_buffer = functools.partial(replay.init, index="none")
-        sample_batch = functools.partial(replay.sample, search_method="race")
-    if config.replay_impl in ("stratified_xla", "stratified_kernel"):  # force one path: the same law
-        impl = config.replay_impl.removeprefix("stratified_")
-        sample_batch = functools.partial(replay.sample, impl=impl)
-        update_buffer = functools.partial(replay.update_priorities, impl=impl)
+    rb = buffer
     env_reset = jax.vmap(env.reset, in_axes=(0, None))
     env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     q_apply = network.apply
@@ -274,7 +262,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
             params=params,
             target_params=params,
             opt_state=opt_state,
-            buffer=init_buffer(example_transition, config.buffer_capacity),
+            buffer=rb.init(example_transition, config.buffer_capacity),
             env_params=env_params,
             env_state=env_state,
             obs=obs,
@@ -311,11 +299,11 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
 
     def learn(s: AgentState, hp: HParams, key, can_learn):
         rp = hp.replay.replace(beta=beta_at(s.episode, config))
-        smp = sample_batch(key, s.buffer, batch, rp)
+        smp = rb.sample(key, s.buffer, batch, rp)
         (loss, (td, q)), grads = grad_fn(s.params, s.target_params, smp.transitions, smp.weights, hp)
         updates, opt_state = optimizer.update(grads, s.opt_state, s.params)
         params = optax.apply_updates(s.params, updates)
-        buffer = update_buffer(s.buffer, smp.indices, td, rp, tiers=smp.tiers)
+        buffer = rb.update_priorities(s.buffer, smp.indices, td, rp, tiers=smp.tiers)
         finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(q))
         ok = can_learn & finite
         n_updates = s.n_updates + ok.astype(jnp.int32)

@@ -105,15 +105,6 @@ def test_lidar_cli_smoke(tmp_path):
     assert json.loads((run_dir / "config.json").read_text())["args"]["scenario"] == "dynamic"
 
 
-def test_race_sampler_cli(tmp_path):
-    """--sampler race trains through the race sampler (index-free buffer) and records the choice."""
-    argv = [*TINY, "--variants", "ss_per", "--sampler", "race", "--no-figures"]
-    run_dir = train.run([*argv, "--out", str(tmp_path), "--run-name", "race"])
-    assert json.loads((run_dir / "config.json").read_text())["args"]["sampler"] == "race"
-    m = np.load(run_dir / "metrics.npz")
-    assert m["written"].all() and np.isfinite(m["mean_loss"]).any()  # it learned (losses of updates)
-
-
 def test_is_weights_global_switches_only_the_is_variants():
     from sspdqn_jax import replay
 

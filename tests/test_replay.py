@@ -34,16 +34,15 @@ def batch_of(ids) -> dict:
 add = jax.jit(replay.add)
 update = jax.jit(replay.update_priorities)
 sample = jax.jit(replay.sample, static_argnums=2)
-sample_with = jax.jit(replay.sample, static_argnums=(2, 4, 5))  # search_method, impl positional
 ratios = jax.jit(replay.tier_ratios)
 quotas = jax.jit(replay.tier_quotas, static_argnums=1)
 quotas_any_batch = jax.jit(replay.tier_quotas)  # batch size traced: one compile for every size
 batch_share = jax.jit(replay.expected_batch_share, static_argnums=2)
 
 
-def filled(td, capacity, params, fanout=None, new_td=None, index="tree"):
+def filled(td, capacity, params, fanout=None, new_td=None):
     """Buffer with len(td) transitions added one at a time; optionally one update of every slot."""
-    state = replay.init(EXAMPLE, capacity, fanout, index=index)
+    state = replay.init(EXAMPLE, capacity, fanout)
     for i, d in enumerate(td):
         state = add(state, batch_of([i]), jnp.asarray([d], jnp.float32), params)
     if new_td is not None:
@@ -88,8 +87,6 @@ def test_static_errors():
         replay.sample(jax.random.key(0), state, 9, replay.PRESETS["ss_per"])
     with pytest.raises(ValueError, match="batch_size"):
         replay.sample(jax.random.key(0), state, 2.5, replay.PRESETS["ss_per"])
-    with pytest.raises(ValueError, match="search_method"):
-        replay.sample(jax.random.key(0), state, 4, replay.PRESETS["ss_per"], search_method="binary")
     with pytest.raises(ValueError, match="stack_params"):
         replay.stack_params([])
 
@@ -263,9 +260,9 @@ def test_overwrite_moves_slot_between_tiers():
     np.testing.assert_array_equal(replay.tier_sizes(state), [2, 0, 1])
 
 
-# XLA path: every block sum per write / touched rows only; "auto": the CPU kernel where it applies.
-@pytest.mark.parametrize("whole_refresh_max, impl", [(65_536, "xla"), (0, "xla"), (65_536, "auto")])
-def test_no_drift_block_masses_equal_leaves(monkeypatch, whole_refresh_max, impl):
+# Every block sum recomputed per write, or only the rows a write touches.
+@pytest.mark.parametrize("whole_refresh_max", [65_536, 0])
+def test_no_drift_block_masses_equal_leaves(monkeypatch, whole_refresh_max):
     monkeypatch.setattr(replay, "_WHOLE_REFRESH_MAX", whole_refresh_max)
     rp = replay.PRESETS["ss_per"]
     key = jax.random.key(0)
@@ -274,9 +271,9 @@ def test_no_drift_block_masses_equal_leaves(monkeypatch, whole_refresh_max, impl
 
     def body(state, key):
         k1, k2 = jax.random.split(key)
-        smp = replay.sample(k1, state, 64, rp, impl=impl)
+        smp = replay.sample(k1, state, 64, rp)
         td = jax.random.exponential(k2, (64,)) * 10.0 ** jax.random.uniform(k2, (64,), minval=-3, maxval=2)
-        return replay.update_priorities(state, smp.indices, td, rp, smp.tiers, impl=impl), None
+        return replay.update_priorities(state, smp.indices, td, rp, smp.tiers), None
 
     state, _ = jax.lax.scan(body, state, jax.random.split(key, 100))
     pa = np.asarray(state.pa, np.float64)
@@ -305,82 +302,50 @@ def test_expected_share_exact_at_one_million():
 # ---------------------------------------------------------------- statistical tests
 
 
-def uneven_state(params, with_m=True, index="tree"):
+def uneven_state(params, with_m=True):
     """Capacity 40 (fan-out 3: 54 slots with padding), 33 written, tiers uneven, M optionally empty."""
     rng = np.random.default_rng(1)
     td0 = rng.uniform(0.0, 1.5, 33) if with_m else np.where(rng.uniform(size=33) < 0.3, 1.0, 0.05)
-    state = filled(td0, 40, params, fanout=3, index=index)
+    state = filled(td0, 40, params, fanout=3)
     td1 = rng.exponential(0.5, 33)
     if not with_m:
         td1 = np.where(td1 < 0.4, 0.05, td1 + 0.6)
     return update(state, jnp.arange(33), jnp.asarray(td1, jnp.float32), params)
 
 
-@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5))
-def draw_counts(state, params, batch, n_batches, method="compare_all", impl="auto"):
+@functools.partial(jax.jit, static_argnums=(2, 3))
+def draw_counts(state, params, batch, n_batches):
     keys = jax.random.split(jax.random.key(42), n_batches)
-    draw = lambda k: replay.sample(k, state, batch, params, search_method=method, impl=impl).indices
+    draw = lambda k: replay.sample(k, state, batch, params).indices
     idx = jax.vmap(draw)(keys)
     return jnp.zeros(replay.capacity_of(state), jnp.int32).at[idx.reshape(-1)].add(1)
 
 
-# The tree descent on both implementations (XLA, and "auto": the CPU kernel where it is available); the
-# exponential race on both layouts: with block sums ("tree") and without ("none").
-SAMPLERS = [("compare_all", "tree", "xla"), ("compare_all", "tree", "auto"), ("race", "tree", "auto"),
-            ("race", "none", "auto")]  # fmt: skip
-
-
-@pytest.mark.parametrize("method, index, impl", SAMPLERS)
 @pytest.mark.parametrize("name", ["dqn", "per", "ss", "ss_per"])
 @pytest.mark.parametrize("with_m", [True, False])
-def test_chi_square_sampled_frequencies_match_expected_share(name, with_m, method, index, impl):
+def test_chi_square_sampled_frequencies_match_expected_share(name, with_m):
     rp = replay.PRESETS[name]
-    state = uneven_state(rp, with_m, index)
+    state = uneven_state(rp, with_m)
     if not with_m:
         assert int(replay.tier_sizes(state)[1]) == 0
     batch, n_batches = 16, 4000
-    counts = np.asarray(draw_counts(state, rp, batch, n_batches, method, impl))
+    counts = np.asarray(draw_counts(state, rp, batch, n_batches))
     expected = np.asarray(batch_share(state, rp, batch), np.float64) * batch * n_batches
     assert expected.sum() == pytest.approx(batch * n_batches, rel=1e-5)
     assert np.all(counts[expected == 0] == 0)  # unwritten slots never drawn
     pos = expected > 0
     _, pvalue = stats.chisquare(counts[pos], expected[pos] * counts[pos].sum() / expected[pos].sum())
-    assert pvalue > 1e-3, (name, with_m, method, index, impl, pvalue)
+    assert pvalue > 1e-3, (name, with_m, pvalue)
 
 
 def test_chi_square_detects_a_wrong_law():
     # The chi-square check above can fail: the same counts against a flat (uniform-over-valid) law.
     rp = replay.PRESETS["per"]
-    state = uneven_state(rp, True, "none")
-    counts = np.asarray(draw_counts(state, rp, 16, 4000, "race"))
+    state = uneven_state(rp, True)
+    counts = np.asarray(draw_counts(state, rp, 16, 4000))
     pos = np.asarray(replay.slot_tiers(state)) >= 0
     _, pvalue = stats.chisquare(counts[pos])
     assert pvalue < 1e-6
-
-
-def test_index_none_matches_tree():
-    # Same adds and updates on both layouts: identical leaves, tier sums, ratios and shares; race batches equal.
-    rp = replay.PRESETS["ss_per"]
-    tree, none = (uneven_state(rp, True, ix) for ix in ("tree", "none"))
-    assert none.block_mass.shape == (3, 0) and none.index == "none"
-    np.testing.assert_array_equal(tree.pa, none.pa)
-    np.testing.assert_array_equal(replay.tier_sizes(tree), replay.tier_sizes(none))
-    np.testing.assert_allclose(replay.tier_masses(tree), replay.tier_masses(none), rtol=1e-6)
-    np.testing.assert_allclose(ratios(tree, rp), ratios(none, rp), rtol=1e-6)
-    np.testing.assert_allclose(batch_share(tree, rp, 16), batch_share(none, rp, 16), rtol=1e-5, atol=1e-8)
-    race = jax.jit(functools.partial(replay.sample, search_method="race"), static_argnums=2)
-    a, b = race(jax.random.key(3), tree, 16, rp), race(jax.random.key(3), none, 16, rp)
-    np.testing.assert_array_equal(a.indices, b.indices)
-    np.testing.assert_array_equal(a.tiers, b.tiers)
-    np.testing.assert_allclose(a.weights, b.weights, rtol=1e-5)
-
-
-def test_index_none_rejects_tree_search():
-    state = replay.init(EXAMPLE, 16, index="none")
-    with pytest.raises(ValueError, match="race"):
-        replay.sample(jax.random.key(0), state, 4, replay.PRESETS["dqn"])
-    with pytest.raises(ValueError, match="index"):
-        replay.init(EXAMPLE, 16, index="sumtree")
 
 
 def test_stratified_batch_has_exact_quotas():
@@ -398,19 +363,17 @@ def test_stratified_batch_has_exact_quotas():
     n_updates=st.integers(0, 2),
     preset=st.sampled_from(sorted(replay.PRESETS)),
     seed=st.integers(0, 2**16),
-    sampler=st.sampled_from(SAMPLERS),
 )
 @settings(max_examples=25, deadline=None)
-def test_never_samples_invalid_slot(tds, updates, n_updates, preset, seed, sampler):
+def test_never_samples_invalid_slot(tds, updates, n_updates, preset, seed):
     rp = replay.PRESETS[preset]
-    method, index, impl = sampler
-    state = replay.init(EXAMPLE, 12, fanout=2, index=index)
+    state = replay.init(EXAMPLE, 12, fanout=2)
     for i, d in enumerate(tds):  # one at a time: a single compiled `add`
         state = add(state, batch_of([i]), jnp.asarray([d], jnp.float32), rp)
     for k in range(n_updates):
         idx = (jnp.arange(8) * (k + 1)) % int(state.count)
         state = update(state, idx, jnp.asarray(updates, jnp.float32) * (k + 1), rp)
-    smp = sample_with(jax.random.key(seed), state, 8, rp, method, impl)
+    smp = sample(jax.random.key(seed), state, 8, rp)
     idx = np.asarray(smp.indices)
     assert np.all(np.asarray(replay.slot_tiers(state))[idx] >= 0)
     assert np.all(np.asarray(replay.slot_tiers(state))[idx] == np.asarray(smp.tiers))
@@ -469,15 +432,3 @@ def test_seeds_give_different_batches():
     rp = replay.PRESETS["ss_per"]
     run = jax.jit(episode)
     assert not np.array_equal(run(rp, jax.random.key(0))[1], run(rp, jax.random.key(1))[1])
-
-
-def test_fast_cpu_uniforms_equal_jax_random():
-    # sample() draws its uniforms through replay._uniform (an unrolled threefry on CPU): same bits as jax.
-    for key in (jax.random.key(3), jax.random.PRNGKey(3), jax.random.key(3, impl="rbg")):
-        for shape in [(5, 64), (5, 7), (1, 1)]:
-            want = np.asarray(jax.random.uniform(key, shape))
-            np.testing.assert_array_equal(jax.jit(replay._uniform, static_argnums=1)(key, shape), want)
-    keys = jax.random.split(jax.random.key(1), 4)
-    got = jax.jit(jax.vmap(lambda k: replay._uniform(k, (5, 64))))(keys)
-    np.testing.assert_array_equal(got, jax.vmap(lambda k: jax.random.uniform(k, (5, 64)))(keys))
-    np.testing.assert_array_equal(replay._uniform_cpu(keys[0], (3, 9)), jax.random.uniform(keys[0], (3, 9)))

@@ -1,5 +1,3 @@
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -193,45 +191,3 @@ def test_ss_per_learns_an_easy_map():
     ev = jax.device_get(evaluate(s.params, s.env_params, jax.random.key(7)))
     success = [summarize_eval(jax.tree.map(lambda x, i=i: x[i], ev))["success_rate"] for i in range(3)]
     assert np.median(success) >= 0.85 and min(success) >= 0.5, success
-
-
-def test_replay_impls_same_buffer_before_learning_then_learn():
-    # stratified_race changes only how batches are drawn: before the first update both impls store the same
-    # transitions with the same tiers; afterwards the race trainer updates and its losses are finite.
-    with pytest.raises(ValueError, match="replay_impl"):
-        trainer.TrainConfig(replay_impl="race")
-    from sspdqn_jax import replay_kernel
-
-    hp = _hp()
-    out = {}
-    kernel = ("stratified_kernel",) if replay_kernel.available() else ()
-    for impl in ("stratified", "stratified_race", "stratified_xla", *kernel):
-        cfg = dataclasses.replace(CFG, chunk_steps=30, replay_impl=impl)
-        t = trainer.make_train(ENV, cfg, hp.env)
-        run = jax.jit(t.run_chunk)
-        s = run(jax.jit(t.init)(hp, jax.random.key(3)), hp)
-        out[impl] = (run, s)
-    (run_a, a), (run_b, b), (run_x, x) = out["stratified"], out["stratified_race"], out["stratified_xla"]
-    assert b.buffer.index == "none" and a.buffer.index == "tree"
-    assert int(a.n_updates) == int(b.n_updates) == 0
-    np.testing.assert_array_equal(a.buffer.pa, b.buffer.pa)
-    np.testing.assert_array_equal(a.buffer.storage.reward, b.buffer.storage.reward)
-    b = run_b(b, hp)
-    assert int(b.n_updates) > 0
-    assert not bool(b.nonfinite)
-    loss = np.asarray(b.metrics.mean_loss)[np.asarray(b.metrics.written)]
-    assert np.all(np.isfinite(loss[-3:]))
-    # The compiled replay kernels (default on CPU) and the XLA path learn the same: same batches, so the
-    # same losses up to float rounding of the weights and block sums.
-    a, x = run_a(a, hp), run_x(x, hp)
-    assert int(a.n_updates) == int(x.n_updates) > 0
-    written = np.asarray(a.metrics.written)
-    np.testing.assert_allclose(
-        np.asarray(a.metrics.mean_loss)[written], np.asarray(x.metrics.mean_loss)[written], rtol=1e-3
-    )
-    # stratified_kernel demands the kernels: on a CPU with a compiler it is the default path exactly.
-    if kernel:
-        run_k, k = out["stratified_kernel"]
-        np.testing.assert_array_equal(
-            np.asarray(run_k(k, hp).metrics.mean_loss), np.asarray(a.metrics.mean_loss)
-        )
