@@ -69,17 +69,18 @@ def compiled_chunk(env, params_for, n_agents, steps, variants, buffer=replay.STR
 
 
 def timed(chunk, state, hps):
-    t = time.perf_counter()
+    """(new state, wall seconds, process CPU seconds: all threads, steadier than wall on a shared CPU)."""
+    t, c = time.perf_counter(), time.process_time()
     state = chunk(state, hps)
     jax.block_until_ready(state)
-    return state, time.perf_counter() - t
+    return state, time.perf_counter() - t, time.process_time() - c
 
 
 def time_chunks(env, params_for, n_agents, steps, repeats, variants):
     tr, chunk, state, hps, compile_s = compiled_chunk(env, params_for, n_agents, steps, variants)
     times = []
     for _ in range(repeats):
-        state, t = timed(chunk, state, hps)
+        state, t, _ = timed(chunk, state, hps)
         times.append(t)
     med = statistics.median(times)
     assert int(state.n_updates.min()) > 0
@@ -101,26 +102,32 @@ def time_chunks(env, params_for, n_agents, steps, repeats, variants):
 
 def ratios(env, params_for, n_agents, steps, repeats, buffers):
     """us per step of SS-PER by each named buffer and of DQN by the uniform buffer, in interleaved rounds;
-    each SS-PER row's ratio is its median over the uniform row's median (and the same for the minima)."""
+    each SS-PER row's ratio is its median over the uniform row's median (the same for the minima, and for
+    the median process CPU time, the steadier figure on a shared CPU)."""
     rows = {"uniform_dqn": (replay_uniform.UNIFORM, ("dqn",))}
     rows |= {name: (BUFFERS[name](), ("ss_per",)) for name in buffers}
     boxes = {}
     for name, (buf, variants) in rows.items():
         tr, chunk, state, hps, compile_s = compiled_chunk(env, params_for, n_agents, steps, variants, buf)
-        boxes[name] = dict(chunk=chunk, state=state, hps=hps, times=[], first_chunk_s=compile_s, tr=tr)
+        boxes[name] = dict(
+            chunk=chunk, state=state, hps=hps, times=[], cpu=[], first_chunk_s=compile_s, tr=tr
+        )
     for _ in range(repeats):
         for box in boxes.values():
-            box["state"], t = timed(box["chunk"], box["state"], box["hps"])
+            box["state"], t, c = timed(box["chunk"], box["state"], box["hps"])
             box["times"].append(t / steps * 1e6)
+            box["cpu"].append(c / steps * 1e6)
     out = {}
     for name, box in boxes.items():
         assert int(box["state"].n_updates.min()) > 0
         out[name] = dict(median_us=statistics.median(box["times"]), min_us=min(box["times"]),
-                         first_chunk_s=box["first_chunk_s"])  # fmt: skip
+                         cpu_median_us=statistics.median(box["cpu"]), first_chunk_s=box["first_chunk_s"])  # fmt: skip
     u = out["uniform_dqn"]
     for name in buffers:
         out[name] |= dict(
-            ratio=out[name]["median_us"] / u["median_us"], ratio_min=out[name]["min_us"] / u["min_us"]
+            ratio=out[name]["median_us"] / u["median_us"],
+            ratio_min=out[name]["min_us"] / u["min_us"],
+            ratio_cpu=out[name]["cpu_median_us"] / u["cpu_median_us"],
         )
     last = boxes[buffers[0]]
     return dict(agents=n_agents, steps=steps, rounds=repeats, rows=out), last["tr"], last["state"]
@@ -209,12 +216,14 @@ def main(argv=None):
     lines += [
         "",
         f"SS-PER train step vs uniform-buffer DQN step ({ratio['agents']} agents, {ratio['rounds']} interleaved "
-        f"rounds of {ratio['steps']} steps; uniform DQN {u['median_us']:.0f} us per step, min {u['min_us']:.0f}):",
+        f"rounds of {ratio['steps']} steps; uniform DQN {u['median_us']:.0f} us per step, min {u['min_us']:.0f}, "
+        f"CPU time {u['cpu_median_us']:.0f}):",
         "",
-        "| SS-PER buffer | us / step (median) | min | ratio (medians) | ratio (minima) |",
-        "|---|---:|---:|---:|---:|",
+        "| SS-PER buffer | us / step (median) | min | CPU us / step | ratio (medians) | ratio (minima) | ratio (CPU) |",
+        "|---|---:|---:|---:|---:|---:|---:|",
         *(
-            f"| {name} | {r['median_us']:.0f} | {r['min_us']:.0f} | **{r['ratio']:.2f}x** | {r['ratio_min']:.2f}x |"
+            f"| {name} | {r['median_us']:.0f} | {r['min_us']:.0f} | {r['cpu_median_us']:.0f} | **{r['ratio']:.2f}x** | "
+            f"{r['ratio_min']:.2f}x | {r['ratio_cpu']:.2f}x |"
             for name, r in ratio["rows"].items()
             if name != "uniform_dqn"
         ),

@@ -3,8 +3,8 @@
 One ring buffer of fixed capacity holds any transition pytree. Each slot carries a priority p_i, its cached
 p_i^alpha, a tier label (H, M, L = 0, 1, 2) and a validity bit. Slots form an implicit tree of fan-out
 k ~ C^(1/4): blocks of k^2 slots, groups of k blocks. Per block and per tier we store the exact sum of
-p^alpha and the slot count, recomputed from the block's leaves whenever one of its slots changes, so nothing
-accumulates rounding error (no drift, unlike an incremental float32 sum tree). Sampling descends four
+p^alpha, recomputed from the block's leaves whenever one of its slots changes, so nothing accumulates
+rounding error (no drift, unlike an incremental float32 sum tree); per tier, the slot count (integers). Sampling descends four
 levels (group, block, sub-block of k slots, slot), each an inverse-CDF choice among at most k children whose
 masses are summed afresh from stored leaves or block sums. Everything is a pytree; every hyper-parameter is
 a traced leaf of `ReplayParams`, so all variants share one compiled, vmappable program.
