@@ -36,6 +36,7 @@ DEFAULTS: dict[str, Any] = dict(
     env="grid",
     scenario="static",
     is_weights="tier",
+    replay_kernels=False,
     seed_start=0,
     fixed_map=False,
     egocentric=(False,),
@@ -217,6 +218,11 @@ SPECS: dict[str, Spec] = dict(
         "(N = tier size); 'global' = each slot's true marginal probability (an ablation beyond the paper)",
         choices=("tier", "global"),
     ),
+    replay_kernels=Spec(
+        bool,
+        "draw and update the replay with the opt-in Pallas GPU kernels (sspdqn_jax.accel.PALLAS, the same law "
+        "as the default XLA path; GPU only; docs/accel.md)",
+    ),
     seeds=Spec(int, "seeds per (sweep point, variant, reward mode)", lo=1),
     seed_start=Spec(int, "first seed", lo=0, hi=1_000_000_000),
     episodes=Spec(int, "training episodes per agent", lo=1),
@@ -302,6 +308,7 @@ class ExperimentConfig:
     variants: tuple[str, ...] | None = None
     reward_modes: tuple[str, ...] | None = None
     is_weights: str | None = None
+    replay_kernels: bool | None = None
     seeds: int | None = None
     seed_start: int | None = None
     episodes: int | None = None

@@ -331,7 +331,7 @@ def make_train(
         obs, env_state, reward, terminated, truncated, info = env_step(
             jax.random.split(k_env, n_envs), s.env_state, action, s.env_params
         )
-        next_obs = info["final_obs"]
+        next_obs = info["final_observation"]  # gymnax's key for the pre-reset observation
         done = terminated | truncated
         tr = Transition(s.obs, action, reward.astype(jnp.float32), next_obs, terminated)
         # 3-4. tier the new transitions by their TD error at insertion (Table 1 steps 2-3)
