@@ -348,7 +348,7 @@ def run(argv=None) -> Path:
     import numpy as np
 
     from sspdqn_jax import report, sharding, trainer
-    from sspdqn_jax.evaluate import decision_latency_ms, make_evaluate
+    from sspdqn_jax.evaluate import decision_latency_ms_per_agent, make_evaluate
 
     main = sharding.is_main()
     # Every process must name the same folder: the default name's time stamp is process 0's.
@@ -543,14 +543,10 @@ def run(argv=None) -> Path:
             np.asarray(s0.goal),
         )
     atomic_savez(run_dir / "eval.npz", **ev)
-    # Planning time: one jitted greedy decision at batch 1, per variant (seed-0 network).
+    # Planning time: one jitted greedy decision at batch 1, measured for every agent's own network.
     obs0, _ = env.reset(jax.random.key(0), next(iter(env_params.values())))
-    latency = {}
-    for v in args.variant_list:
-        i = next(j for j, lab in enumerate(labels) if lab["variant"] == v)
-        one = jax.device_put(jax.tree.map(lambda x: x[i], params), jax.local_devices()[0])
-        latency[v] = decision_latency_ms(tr.network, one, obs0)
-    atomic_write_json(run_dir / "latency.json", latency)
+    per_agent = decision_latency_ms_per_agent(tr.network, jax.tree.map(lambda x: x[:n_real], params), obs0)
+    atomic_write_json(run_dir / "latency.json", {"per_agent": per_agent})
     cfg["train_seconds"] = train_seconds
     cfg["chunks"] = n_chunks
     if cut_short:

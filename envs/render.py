@@ -1,6 +1,7 @@
 """PNG figures of Grid World maps and planned paths, styled like the paper's Figure 3.
 
-Green square = start, gold star = goal, dark grey cells = obstacles; one line per (label, positions) path.
+Green square = start, gold star = goal, dark grey cells = obstacles; one line per (label, positions) path, or a
+hollow ring in the path's colour on the start cell for a path that never left it.
 Files are written atomically (temporary file in the target folder, then `os.replace`), so a reader never sees
 a half-written PNG.
 """
@@ -62,10 +63,24 @@ def render_paths(
         ax.set_yticks(np.arange(-0.5, h, 1), minor=True)
         ax.grid(which="minor", color="lightgrey", linewidth=0.4)
         ax.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
+        ax.plot(start[1], start[0], "s", color="tab:green", markersize=10, label="Start (S)")
         for k, (label, positions) in enumerate(paths):
             positions = np.asarray(positions).reshape(-1, 2)
-            ax.plot(positions[:, 1], positions[:, 0], linewidth=2, label=label, **path_style(label, k))
-        ax.plot(start[1], start[0], "s", color="tab:green", markersize=10, label="Start (S)")
+            style = path_style(label, k)
+            if len(np.unique(positions, axis=0)) == 1:
+                # A line through one point draws nothing and would hide under the start marker: a hollow
+                # ring in the path's colour, drawn above the start, says "never left this cell".
+                ring = dict(marker="o", markersize=16, markerfacecolor="none", markeredgewidth=2.5, zorder=5)
+                ax.plot(
+                    positions[:1, 1],
+                    positions[:1, 0],
+                    linestyle="none",
+                    color=style["color"],
+                    **ring,
+                    label=label,
+                )
+            else:
+                ax.plot(positions[:, 1], positions[:, 0], linewidth=2, label=label, **style)
         ax.plot(goal[1], goal[0], "*", color="goldenrod", markersize=16, label="Goal (G)")
         ax.set_xlim(-0.5, w - 0.5)
         ax.set_ylim(h - 0.5, -0.5)

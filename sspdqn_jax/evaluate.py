@@ -124,6 +124,28 @@ def decision_latency_ms(network, params, example_obs, n: int = 500, warmup: int 
     return (time.perf_counter() - t0) / n * 1e3
 
 
+def decision_latency_ms_per_agent(
+    network, stacked_params, example_obs, n: int = 200, warmup: int = 10
+) -> list[float]:
+    """`decision_latency_ms` of every agent's own network (params stacked on a leading agent axis), one after
+    another with one compiled function, so the spread over agents is measured rather than assumed."""
+    leaves = jax.tree.leaves(stacked_params)
+    if not leaves:
+        raise ValueError("stacked_params has no arrays")
+    n_agents = int(leaves[0].shape[0])
+    device = jax.local_devices()[0]
+    return [
+        decision_latency_ms(
+            network,
+            jax.device_put(jax.tree.map(lambda x: x[i], stacked_params), device),
+            example_obs,
+            n,
+            warmup,
+        )
+        for i in range(n_agents)
+    ]
+
+
 def moving_average(x: Sequence[float], window: int = 20) -> np.ndarray:
     """Trailing mean over the last `window` episodes (shorter at the start), like the paper's 20-episode curve."""
     x = np.asarray(x, np.float64)

@@ -82,9 +82,24 @@ def per_agent_stats(run: dict) -> list[dict]:
                     {k: evals[k][i] for k in ("success", "collision", "length", "optimal_steps")}
                 )
             )
-        row["planning_time_ms"] = run["latency"].get(a["variant"], float("nan"))
+        row["planning_time_ms"] = planning_time_ms(run["latency"], i, a["variant"])
         out.append(row)
     return out
+
+
+def planning_time_ms(latency: dict, agent: int, variant: str) -> float:
+    """The agent's own measured decision time when latency.json has `per_agent` (one entry per agent, in
+    agents.json order); older run folders hold one figure per variant (its seed-0 network)."""
+    per_agent = latency.get("per_agent")
+    if per_agent is not None:
+        return float(per_agent[agent])
+    return float(latency.get(variant, float("nan")))
+
+
+def error_band(mean, std, lo: float, hi: float):
+    """(lower, upper) of mean +- std clipped to [lo, hi]: a rate's band never leaves its range."""
+    mean, std = np.asarray(mean, np.float64), np.asarray(std, np.float64)
+    return np.clip(mean - std, lo, hi), np.clip(mean + std, lo, hi)
 
 
 METRICS = (
@@ -200,6 +215,15 @@ def table_markdown(summary: dict, config: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def fig3_label(name: str, positions: np.ndarray, success: bool) -> str:
+    """Figure 3's legend entry; a path that never left its start cell says so (render_paths marks it with a
+    ring, since its line would be a single point under the start marker)."""
+    positions = np.asarray(positions)
+    if len(positions) and not success and (positions == positions[0]).all():
+        return f"{name} (never left the start, {len(positions) - 1} steps, failed)"
+    return f"{name} ({len(positions) - 1} steps{'' if success else ', failed'})"
+
+
 def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
     import matplotlib
 
@@ -228,7 +252,9 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
                 x = np.arange(1, n + 1)
                 ax = axes[r, c]
                 ax.plot(x, mu, label=VARIANT_NAMES[v], **STYLE[v])
-                ax.fill_between(x, mu - sd, mu + sd, color=STYLE[v]["color"], alpha=0.15)
+                # a success rate's band stays in [0, 1]; a return's is not bounded
+                lo, hi = error_band(mu, sd, 0.0, 1.0) if field == "success" else (mu - sd, mu + sd)
+                ax.fill_between(x, lo, hi, color=STYLE[v]["color"], alpha=0.15)
         axes[0, c].set_title(f"{mode} reward")
         axes[0, c].set_ylabel("episode return (20-ep MA)")
         axes[1, c].set_ylabel("training success (20-ep MA)")
@@ -255,9 +281,12 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
             strict=True,
         ):
             vals = [_vals(g[k], key) * scale for k in keys]
-            mu = [np.nanmean(v) if np.isfinite(v).any() else 0 for v in vals]
-            sd = [np.nanstd(v) if np.isfinite(v).sum() > 1 else 0 for v in vals]
-            ax.bar(range(len(keys)), mu, yerr=sd, color=[STYLE[k[0]]["color"] for k in keys], capsize=3)
+            mu = np.array([np.nanmean(v) if np.isfinite(v).any() else 0 for v in vals])
+            sd = np.array([np.nanstd(v) if np.isfinite(v).sum() > 1 else 0 for v in vals])
+            # success in [0, 100], path length and planning time >= 0: error bars clipped to that range
+            lo, hi = error_band(mu, sd, 0.0, 100.0 if key == "success_rate" else np.inf)
+            yerr = np.stack([mu - lo, hi - mu])
+            ax.bar(range(len(keys)), mu, yerr=yerr, color=[STYLE[k[0]]["color"] for k in keys], capsize=3)
             ax.set_xticks(range(len(keys)), labels, fontsize=8)
             ax.set_title(name)
         fig.suptitle("Figure 2: path planning performance (greedy, test episodes)")
@@ -284,7 +313,7 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
             ok = bool(evals["success"][idx[0]][0])
             if ok:  # the last move lands on the goal; the recorder sees the auto-reset state instead
                 p = np.concatenate([p, np.asarray(evals["fig3_goal"], p.dtype)[None]], axis=0)
-            paths.append((f"{SHORT_NAMES[v]} ({len(p) - 1} steps{'' if ok else ', failed'})", p))
+            paths.append((fig3_label(SHORT_NAMES[v], p, ok), p))
         render_paths(
             out / "fig3_paths.png",
             evals["fig3_map"],

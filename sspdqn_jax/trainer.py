@@ -106,6 +106,7 @@ class HParams:
     lr: jax.Array
     gamma: jax.Array
     double_q: jax.Array  # f32 1 = Double-DQN target (the paper, all variants); 0 = classic max_a' target
+    huber: jax.Array  # f32 1 = Huber TD loss (losses.weighted_td_loss); 0 = eq. (8)'s squared loss
 
 
 def make_hparams(
@@ -114,18 +115,22 @@ def make_hparams(
     lr: float = 1e-3,
     gamma: float = 0.99,
     double_q: bool = True,
+    loss: str = "squared",
 ) -> HParams:
-    """Validated per-agent hyper-parameters (Table 2 defaults)."""
+    """Validated per-agent hyper-parameters (Table 2 defaults); loss: "squared" (eq. 8) or "huber"."""
     if not (isinstance(lr, int | float) and lr > 0):
         raise ValueError(f"lr={lr!r} must be a number > 0")
     if not (isinstance(gamma, int | float) and 0.0 <= gamma <= 1.0):
         raise ValueError(f"gamma={gamma!r} must be a number in [0, 1]")
+    if loss not in losses.LOSSES:
+        raise ValueError(f"loss={loss!r} must be one of {losses.LOSSES}")
     return HParams(
         replay=replay_params,
         env=env_params,
         lr=jnp.asarray(lr, jnp.float32),
         gamma=jnp.asarray(gamma, jnp.float32),
         double_q=jnp.asarray(float(bool(double_q)), jnp.float32),
+        huber=jnp.asarray(float(loss == "huber"), jnp.float32),
     )
 
 
@@ -305,7 +310,7 @@ def make_train(env, config: TrainConfig, example_env_params: Any | None = None) 
         q_t_online = q_apply(params, tr.next_obs)
         q_t_target = q_apply(target_params, tr.next_obs)
         td = td_errors(q_tm1, tr, q_t_online, q_t_target, hp)
-        return losses.weighted_td_loss(td, weights), (td, q_tm1)
+        return losses.weighted_td_loss(td, weights, hp.huber), (td, q_tm1)
 
     grad_fn = jax.value_and_grad(td_and_loss, has_aux=True)
 

@@ -63,3 +63,31 @@ def test_conv3x3_equals_lax_conv():
     ref = nn.Conv(8, (3, 3), padding="VALID")
     np.testing.assert_allclose(ours.apply(p, x), ref.apply(p, x), rtol=1e-5, atol=1e-5)
     assert ours.apply(p, x).shape == (4, 5, 5, 8)
+
+
+def test_huber_loss_hand_computed_and_agrees_with_squared_on_small_errors():
+    td = jnp.array([0.5, -3.0, 1.0])
+    w = jnp.array([1.0, 0.5, 2.0])
+    squared = (0.25 + 0.5 * 9.0 + 2.0 * 1.0) / 3
+    # 2 * huber(delta 1): d^2 inside |d| <= 1, 2 |d| - 1 outside
+    huber = (0.25 + 0.5 * (2 * 3.0 - 1.0) + 2.0 * 1.0) / 3
+    np.testing.assert_allclose(losses.weighted_td_loss(td, w), squared, rtol=1e-6)
+    np.testing.assert_allclose(losses.weighted_td_loss(td, w, 0.0), squared, rtol=1e-6)
+    np.testing.assert_allclose(losses.weighted_td_loss(td, w, 1.0), huber, rtol=1e-6)
+    small = jnp.array([0.3, -0.9])
+    np.testing.assert_allclose(
+        losses.weighted_td_loss(small, jnp.ones(2), 1.0),
+        losses.weighted_td_loss(small, jnp.ones(2)),
+        rtol=1e-6,
+    )
+    # the Huber gradient of a large error is capped at 2 * delta (per item, before the mean over B)
+    g = jax.grad(lambda d: losses.weighted_td_loss(d, jnp.ones(2), 1.0))(jnp.array([-3.0, 0.5]))
+    np.testing.assert_allclose(g, [-2.0 / 2, 2 * 0.5 / 2], rtol=1e-6)
+
+
+def test_loss_switch_is_traced_under_vmap():
+    td = jnp.array([[2.0, -4.0], [2.0, -4.0]])
+    out = jax.jit(jax.vmap(lambda d, h: losses.weighted_td_loss(d, jnp.ones(2), h)))(
+        td, jnp.array([0.0, 1.0])
+    )
+    np.testing.assert_allclose(out, [(4.0 + 16.0) / 2, (3.0 + 7.0) / 2], rtol=1e-6)
