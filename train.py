@@ -99,6 +99,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="grid env: depth patch turned so the heading points up and goal (dx, dy) in the robot frame "
         "(docs/grid_world.md, 'Egocentric observation'; not the default reading, docs/paper-notes.md)",
     )
+    a(
+        "--theta-max",
+        type=float,
+        default=30.0,
+        help="grid env: eq. (1)'s heading-change threshold in degrees (30 = the paper's constant, every 45-degree "
+        "turn then pays lambda2; 45 = single turns unpenalised; docs/paper-notes.md)",
+    )
+    a(
+        "--loss",
+        choices=["squared", "huber"],
+        default="squared",
+        help="TD loss: 'squared' = eq. (8); 'huber' = an option beyond the paper (sspdqn_jax/losses.py)",
+    )
     a("--n-envs", type=int, default=1, help="envs per agent (1 = the paper's protocol)")
     a("--batch-size", type=int, default=64, help="mini-batch size B")
     a("--buffer", type=int, default=10_000, help="replay capacity")
@@ -261,6 +274,7 @@ def make_env(args):
                 fixed_map=args.fixed_map,
                 max_steps=args.max_steps,
                 egocentric=args.egocentric,
+                theta_max=getattr(args, "theta_max", 30.0),  # absent from configs older than the flag
             )
     else:
         from envs.lidar_nav import LidarNav
@@ -389,6 +403,7 @@ def run(argv=None) -> Path:
                 env_params[lab["reward_mode"]],
                 args.lr,
                 args.gamma,
+                loss=getattr(args, "loss", "squared"),
             )
             for lab in labels
         ]
