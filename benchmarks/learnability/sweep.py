@@ -35,6 +35,9 @@ from envs.grid_world import GridWorld
 from sspdqn_jax import losses, replay, trainer
 from sspdqn_jax.evaluate import make_evaluate, summarize_eval
 
+GLOBAL_IS = (
+    "+global-is"  # variant suffix: IS weights by each slot's true marginal probability (docs/replay.md)
+)
 TRACED_AXES = ("variant", "reward", "theta_max", "egocentric", "lr", "loss", "density", "fixed_map")
 
 
@@ -63,7 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
     a("--chunk", type=int, default=500, help="env steps per jitted chunk")
     a("--eval-episodes", type=int, default=100)
     # traced (vmapped in the one program)
-    a("--variants", default="dqn,ss_per", help="from " + ",".join(replay.PRESETS))
+    a(
+        "--variants",
+        default="dqn,ss_per",
+        help=f"from {','.join(replay.PRESETS)}, each optionally + '{GLOBAL_IS}'",
+    )
     a("--reward-modes", default="shaped", help="from sparse,shaped")
     a("--theta-max", default="30", help="degrees; eq. (1)'s turn-penalty threshold (45 = turns unpenalised)")
     a("--egocentric", default="0", help="0,1")
@@ -92,7 +99,7 @@ def agent_grid(a) -> list[dict]:
     for name, values in axes.items():
         if not values:
             raise SystemExit(f"sweep.py: --{name} is empty")
-    bad = [v for v in axes["variant"] if v not in replay.PRESETS]
+    bad = [v for v in axes["variant"] if v.removesuffix(GLOBAL_IS) not in replay.PRESETS]
     if bad:
         raise SystemExit(f"sweep.py: --variants {bad} not in {tuple(replay.PRESETS)}")
     return [
@@ -100,6 +107,14 @@ def agent_grid(a) -> list[dict]:
         for combo in itertools.product(*axes.values())
         for seed in range(a.seeds)
     ]
+
+
+def replay_params(variant: str):
+    """The variant's preset; with the GLOBAL_IS suffix, its IS weights switched to the global marginal."""
+    rp = replay.PRESETS[variant.removesuffix(GLOBAL_IS)]
+    if variant.endswith(GLOBAL_IS):
+        rp = rp.replace(is_mode=jnp.full_like(rp.is_mode, replay.IS_MODES["global"]))
+    return rp
 
 
 def provenance() -> dict:
@@ -169,7 +184,7 @@ def main(argv=None) -> Path:
         )
         hps.append(
             trainer.make_hparams(
-                replay.PRESETS[lab["variant"]], ep, lr=lab["lr"], gamma=a.gamma, loss=lab["loss"]
+                replay_params(lab["variant"]), ep, lr=lab["lr"], gamma=a.gamma, loss=lab["loss"]
             )
         )
     hps = trainer.stack(hps)
