@@ -137,7 +137,7 @@ def provenance() -> dict:
 
 
 def summary_table(labels: list[dict], records: list[dict], final_budget: str = "final") -> str:
-    """Markdown: final greedy success (mean, std over seeds) per setting, best first."""
+    """Markdown: final greedy success (mean, sample std over seeds) per setting, best first."""
     varying = [k for k in TRACED_AXES if len({lab[k] for lab in labels}) > 1]
     groups: dict[tuple, list[float]] = {}
     for r in records:
@@ -149,7 +149,11 @@ def summary_table(labels: list[dict], records: list[dict], final_budget: str = "
     for key, vals in rows:
         v = 100 * np.asarray(vals)
         lines.append(
-            "| " + " | ".join([*map(str, key), f"{v.mean():.1f} ± {v.std():.1f}", str(len(v))]) + " |"
+            "| "
+            + " | ".join(
+                [*map(str, key), f"{v.mean():.1f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.1f}", str(len(v))]
+            )
+            + " |"
         )
     return "\n".join(lines) + "\n"
 
