@@ -83,6 +83,7 @@ def per_agent_stats(run: dict) -> list[dict]:
                 )
             )
         row["planning_time_ms"] = planning_time_ms(run["latency"], i, a["variant"])
+        row["planning_time_per_agent"] = "per_agent" in run["latency"]
         out.append(row)
     return out
 
@@ -140,6 +141,9 @@ def summarize(rows: list[dict]) -> dict:
                 "std": float(f.std(ddof=1)) if len(f) > 1 else None,
                 "n": int(len(f)),
             }
+            if key == "planning_time_ms" and not all(r.get("planning_time_per_agent") for r in rs):
+                # an older folder measured one network per variant: one figure, no spread to report
+                entry[key].update(std=None, n=min(len(f), 1))
         summary["groups"].append(entry)
     # Welch's t-test of ss_per against each baseline: same reward mode (the fair comparison) and the paper's
     # assignment (ss_per shaped vs baselines sparse).

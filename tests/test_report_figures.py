@@ -64,3 +64,16 @@ def test_planning_time_is_measured_for_every_agent():
     assert report.planning_time_ms({"per_agent": times}, 2, "dqn") == times[2]
     assert report.planning_time_ms({"dqn": 0.5}, 2, "dqn") == 0.5  # older folders: one figure per variant
     assert np.isnan(report.planning_time_ms({}, 0, "dqn"))
+
+
+def test_planning_time_spread_only_when_every_agent_was_measured():
+    rows = [dict(variant="dqn", reward_mode="shaped", seed=s, success_rate=0.5) for s in range(3)]
+    per_variant = [dict(r, planning_time_ms=0.1, planning_time_per_agent=False) for r in rows]
+    entry = report.summarize(per_variant)["groups"][0]["planning_time_ms"]
+    assert entry["std"] is None and entry["n"] == 1 and abs(entry["mean"] - 0.1) < 1e-12
+    measured = [
+        dict(r, planning_time_ms=t, planning_time_per_agent=True)
+        for r, t in zip(rows, (0.1, 0.2, 0.3), strict=True)
+    ]
+    entry = report.summarize(measured)["groups"][0]["planning_time_ms"]
+    assert entry["n"] == 3 and abs(entry["std"] - 0.1) < 1e-12
