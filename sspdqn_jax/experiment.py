@@ -51,6 +51,7 @@ DEFAULTS: dict[str, Any] = dict(
     buffer=10_000,
     lr=(1e-3,),
     gamma=(0.99,),
+    loss=("squared",),
     target_update=100,
     eps_decay=0.995,
     time_limit=None,
@@ -99,6 +100,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 SWEEP_AXES = (
     "lr",
     "gamma",
+    "loss",
     "density",
     "egocentric",
     "lambda1",
@@ -108,7 +110,7 @@ SWEEP_AXES = (
     "r_collision",
     "c_step",
 )
-ENV_AXES = SWEEP_AXES[2:]
+ENV_AXES = SWEEP_AXES[3:]
 GRID_ONLY = ("grid_size", "density", "fixed_map", "egocentric")
 LIDAR_ONLY = ("scenario",)
 
@@ -255,6 +257,12 @@ SPECS: dict[str, Spec] = dict(
     ),
     lr=Spec(float, "Adam learning rate", lo=0.0, lo_open=True, many=True),
     gamma=Spec(float, "discount factor", lo=0.0, hi=1.0, many=True),
+    loss=Spec(
+        str,
+        "TD loss: 'squared' = eq. (8); 'huber' = an option beyond the paper (traced per agent; losses.py)",
+        choices=("squared", "huber"),
+        many=True,
+    ),
     target_update=Spec(int, "hard target sync every C gradient updates (Table 2: 100)", lo=1),
     eps_decay=Spec(float, "per-episode epsilon decay", lo=0.0, hi=1.0, lo_open=True),
     chunk_steps=Spec(int, "env steps per jitted chunk (the host acts between chunks)", lo=1),
@@ -329,6 +337,7 @@ class ExperimentConfig:
     learning_starts: int | None = None
     lr: tuple[float, ...] | None = None
     gamma: tuple[float, ...] | None = None
+    loss: tuple[str, ...] | None = None
     target_update: int | None = None
     eps_decay: float | None = None
     chunk_steps: int | None = None

@@ -226,7 +226,7 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
     import numpy as np
 
     from sspdqn_jax import report, sharding, trainer
-    from sspdqn_jax.evaluate import decision_latency_ms, make_evaluate
+    from sspdqn_jax.evaluate import decision_latency_ms_per_agent, make_evaluate
 
     main = sharding.is_main()
     labels = experiment.agent_labels(config)
@@ -379,15 +379,11 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         if config.env == "grid":
             ev.update(figure3_map(env, config, env_params0))
         io.atomic_savez(run_dir / "eval.npz", **ev)
-        # Planning time: one jitted greedy decision at batch 1, per variant (its first agent's network).
+        # Planning time: one jitted greedy decision at batch 1, measured for every agent's own network.
         obs0, _ = env.reset(jax.random.key(0), agents.example_env_params)
-        latency = {}
-        for v in config.variants:
-            i = next(j for j, lab in enumerate(labels) if lab["variant"] == v)
-            one = jax.device_put(jax.tree.map(lambda x: x[i], params), jax.local_devices()[0])
-            latency[v] = decision_latency_ms(tr.network, one, obs0)
-        io.atomic_write_json(run_dir / "latency.json", latency)
         real_params = jax.tree.map(lambda x: x[:n_real], params)
+        latency = {"per_agent": decision_latency_ms_per_agent(tr.network, real_params, obs0)}
+        io.atomic_write_json(run_dir / "latency.json", latency)
         policy.export_policies(run_dir, policy.network_spec(tr.network, obs0), real_params, labels)
         cfg_json.update(train_seconds=train_seconds, chunks=n_chunks)
         if cut_short:
@@ -446,7 +442,9 @@ def build_agents(config: ExperimentConfig, labels: list[dict]):
         if env_key not in env_params:
             env_params[env_key] = params_for(lab["reward_mode"], values)
         rp = experiment.preset_params(lab["variant"], config.is_weights)
-        hps.append(trainer.make_hparams(rp, env_params[env_key], values["lr"], values["gamma"]))
+        hps.append(
+            trainer.make_hparams(rp, env_params[env_key], values["lr"], values["gamma"], loss=values["loss"])
+        )
     keys = jax.random.wrap_key_data(
         jnp.stack([jax.random.key_data(jax.random.key(lab["seed"])) for lab in labels])
     )
