@@ -66,17 +66,22 @@ DEFAULTS: dict[str, Any] = dict(
     distributed=False,
 )
 PRESETS: dict[str, dict[str, Any]] = {
-    # A CPU-sized default: minutes on a laptop.
+    # A CPU-sized default where agents learn (results/README.md, "the small default"): 8x8 random maps at
+    # density 0.1, the egocentric observation, 4 envs per agent, both agents shaped; DQN and SS-PER-DQN end
+    # near 74% and 65% greedy success on held-out maps after about 1.5 minutes of training on 2 CPU cores.
+    # Not the paper's protocol (see "paper").
     "small": dict(
         variants=("dqn", "ss_per"),
-        reward_modes=("paper",),
+        reward_modes=("shaped",),
         seeds=2,
-        episodes=300,
-        max_steps=100,
-        grid_size=10,
+        episodes=1000,
+        max_steps=60,
+        grid_size=8,
         density=(0.1,),
+        egocentric=(True,),
+        n_envs=4,
         learning_starts=500,
-        chunk_steps=500,
+        chunk_steps=250,
         eval_episodes=100,
     ),
     # Table 3's protocol: 4 variants x both reward modes x 5 seeds x 1,000 episodes x <= 500 steps, 20x20 grid
