@@ -8,7 +8,6 @@ heading tick is the robot. Files are written atomically (temporary file in the t
 """
 
 import os
-import tempfile
 from collections.abc import Sequence
 
 import matplotlib
@@ -18,6 +17,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+
+from sspdqn_jax.io import atomic_file  # noqa: E402
 
 # Figure 3 of the paper: grey dashed DQN, blue dash-dot PER-DQN, yellow dotted SS-DQN, red solid SS-PER-DQN.
 PATH_STYLES = {
@@ -146,14 +147,7 @@ def render_frame(obstacles, start, goal, pos, heading, cell_px: int = 16) -> np.
 
 
 def _save_atomic(fig, path: str, dpi: int) -> str:
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png.tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with atomic_file(path) as f:  # the package's one atomic writer: fsync'ed, readable by others
+        fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
     return path

@@ -2,7 +2,6 @@
 Agg), as a PNG file (`render_episode`) or a uint8 RGB frame (`render_frame`, gymnasium's "rgb_array")."""
 
 import os
-import tempfile
 
 import matplotlib
 
@@ -14,6 +13,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from envs.lidar_nav import ARENA_HALF, LidarNav, LidarNavState  # noqa: E402
+from sspdqn_jax.io import atomic_file  # noqa: E402
 
 
 def render_episode(
@@ -30,17 +30,12 @@ def render_episode(
     _draw(ax, env, state, trajectory, scan)
     ax.set_title(title)
     fig.tight_layout()
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=folder)
-    os.close(fd)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
+        with atomic_file(path) as f:  # the package's one atomic writer: fsync'ed, readable by others
+            fig.savefig(f, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path
 
 
