@@ -4,19 +4,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import tiny
 
-from envs.grid_world import GridWorld
 from sspdqn_jax import replay, trainer
 
-ENV = GridWorld(size=5, bank_size=32)
-CFG = trainer.TrainConfig(
-    n_episodes=40,
-    batch_size=16,
-    buffer_capacity=256,
-    learning_starts=32,
-    chunk_steps=80,
-    target_update_every=5,
-)
+ENV = tiny.ENV
+CFG = tiny.config(chunk_steps=80)
 
 
 def _hp(loss):
