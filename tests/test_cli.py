@@ -23,7 +23,7 @@ TINY = [
     "--grid-size", "5", "--density", "0.1", "--episodes", "20", "--max-steps", "15", "--seeds", "1",
     "--variants", "dqn,ss_per", "--lr", "1e-3,3e-4", "--eval-episodes", "8", "--chunk-steps", "25",
     "--learning-starts", "64", "--buffer", "256", "--batch-size", "16", "--no-progress",
-    "--checkpoint-seconds", "0",
+    "--checkpoint-seconds", "0", "--reward-modes", "paper", "--n-envs", "1", "--egocentric", "false",
 ]  # fmt: skip
 
 
@@ -261,5 +261,6 @@ def test_devices_beyond_the_machine_is_one_line(tmp_path):
 def test_help_shows_preset_values_once():
     text = cli.build_parser().format_help()
     assert "(default: None)" not in text
-    assert "small: 300, paper: 1000" in " ".join(text.split())  # --episodes, both presets' values
+    assert "small: 60, paper: 500" in " ".join(text.split())  # --max-steps, both presets' values
+    assert "(default: 1000)" in " ".join(text.split())  # --episodes: one value when the presets agree
     assert "an integer >= 1" in text

@@ -14,7 +14,7 @@ from sspdqn_jax.experiment import ConfigError, ExperimentConfig
 TINY = dict(
     grid_size=5, density=0.1, episodes=20, max_steps=15, seeds=1, variants=("dqn", "ss_per"), lr=(1e-3, 3e-4),
     eval_episodes=8, chunk_steps=25, learning_starts=64, buffer=256, batch_size=16, progress=False,
-    checkpoint_seconds=0, figures=False,
+    checkpoint_seconds=0, figures=False, reward_modes=("paper",), n_envs=1, egocentric=(False,),
 )  # fmt: skip
 
 
