@@ -11,7 +11,7 @@ appended and flushed once per chunk; a resumed or restarted run opens the file a
 each agent already has there and appends only the rest (training is deterministic, so those rows are the
 ones the new run would write). A last line cut short by a crash is dropped on opening.
 
-`tb/agent-XXX-<label>/` (TensorBoard: `tensorboard --logdir RUN/tb`): one event file per agent and process
+`tb/agent-NNN-<label>/` (TensorBoard: `tensorboard --logdir RUN/tb`): one event file per agent and process
 start, scalars `episode/*` and `replay/*` keyed by the agent's env steps and `by_episode/*` keyed by the
 episode index. The events are tensorboardX protobufs in TFRecord framing, written synchronously and flushed
 to the OS once per chunk (not fsync'ed: a process crash loses nothing, and the CSV is the record a resume

@@ -4,7 +4,7 @@
     policy = load_policy(run_dir, agent=0)
     action = policy.act(obs)        # argmax_a Q(obs, a) for one observation dict (or a batch of them)
 
-`RUN/policies/agent-XXX.msgpack` is `flax.serialization.to_bytes` of one agent's Q-network variables
+`RUN/policies/agent-NNN.msgpack` is `flax.serialization.to_bytes` of one agent's Q-network variables
 (`{"params": ...}`; `flax.serialization.msgpack_restore` reads it back as nested dicts of NumPy arrays).
 `RUN/policies/index.json` holds the network spec (the `sspdqn_jax.networks` class, its constructor fields,
 and the observation's keys, shapes and dtypes, unbatched) and one entry per agent (file and label).
