@@ -49,9 +49,12 @@ def make_env(name: str, grid_size: int):
     return env, lambda mode: env.make_params(reward_mode=mode, scenario="static", max_steps=500)
 
 
-def compiled_chunk(env, params_for, n_agents, steps, variants, buffer=replay.STRATIFIED):
-    """(trainer, jitted vmapped chunk, its state after the warm-up chunk, hparams, warm-up seconds)."""
-    cfg = trainer.TrainConfig(n_episodes=10**6, learning_starts=64, chunk_steps=steps, refresh_bank=False)
+def compiled_chunk(env, params_for, n_agents, steps, variants, buffer=replay.STRATIFIED, n_envs=1):
+    """(trainer, jitted vmapped chunk, its state after the warm-up chunk, hparams, warm-up seconds).
+    `steps` counts vectorized steps: each is n_envs env steps and one gradient update per agent."""
+    cfg = trainer.TrainConfig(
+        n_episodes=10**6, learning_starts=64, chunk_steps=steps, refresh_bank=False, n_envs=n_envs
+    )
     tr = trainer.make_train(env, cfg, params_for("shaped"), buffer=buffer)
     hps = trainer.stack(
         [
@@ -76,8 +79,10 @@ def timed(chunk, state, hps):
     return state, time.perf_counter() - t, time.process_time() - c
 
 
-def time_chunks(env, params_for, n_agents, steps, repeats, variants):
-    tr, chunk, state, hps, compile_s = compiled_chunk(env, params_for, n_agents, steps, variants)
+def time_chunks(env, params_for, n_agents, steps, repeats, variants, n_envs=1):
+    tr, chunk, state, hps, compile_s = compiled_chunk(
+        env, params_for, n_agents, steps, variants, n_envs=n_envs
+    )
     times = []
     for _ in range(repeats):
         state, t, _ = timed(chunk, state, hps)
@@ -87,10 +92,12 @@ def time_chunks(env, params_for, n_agents, steps, repeats, variants):
     return (
         dict(
             agents=n_agents,
+            n_envs=n_envs,
             variants=",".join(variants),
             steps=steps,
             median_s=med,
             agent_steps_per_s=n_agents * steps / med,
+            env_steps_per_s=n_agents * n_envs * steps / med,
             us_per_step=med / steps * 1e6,
             spread=(max(times) - min(times)) / med if len(times) > 1 else 0.0,
             first_chunk_s=compile_s,
@@ -158,7 +165,15 @@ def main(argv=None):
     p.add_argument("--env", choices=["grid", "lidar"], default="grid")
     p.add_argument("--grid-size", type=int, default=20)
     p.add_argument("--agents", default="1,20,200", help="comma list of vmapped agent counts")
-    p.add_argument("--steps", type=int, default=500, help="env steps per timed chunk")
+    p.add_argument(
+        "--steps", type=int, default=500, help="vectorized steps (one update each) per timed chunk"
+    )
+    p.add_argument(
+        "--n-envs",
+        default="1",
+        help="comma list of envs per agent for the throughput rows (>1: n_envs env "
+        "steps per gradient update, not the paper's protocol)",
+    )
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--ratio-agents", type=int, default=20, help="agents for the SS-PER vs uniform-DQN ratio")
     p.add_argument(
@@ -186,10 +201,11 @@ def main(argv=None):
         env=args.env,
     )
     rows = []
-    for n in [int(x) for x in args.agents.split(",") if x.strip()]:  # "" skips the throughput rows
-        r, tr, state = time_chunks(env, params_for, n, args.steps, args.repeats, VARIANTS)
-        rows.append(r)
-        print(json.dumps(r), flush=True)
+    for n_envs in [int(x) for x in args.n_envs.split(",") if x.strip()]:
+        for n in [int(x) for x in args.agents.split(",") if x.strip()]:  # "" skips the throughput rows
+            r, tr, state = time_chunks(env, params_for, n, args.steps, args.repeats, VARIANTS, n_envs)
+            rows.append(r)
+            print(json.dumps(r), flush=True)
     # The SS-PER step against the plainest DQN step (uniform ring buffer), same agent count.
     ratio, tr, state = ratios(env, params_for, args.ratio_agents, args.steps, args.repeats, buffers)
     print(json.dumps(ratio), flush=True)
@@ -204,12 +220,14 @@ def main(argv=None):
     lines = [
         f"# bench_train ({meta['env']}) on {meta['device']}, jax {meta['jax']}, {meta['date']}, commit {meta['commit']}",
         "",
-        "| agents | steps/chunk | median chunk (s) | agent-steps/s | us / step | spread | first chunk incl. compile (s) |",
-        "|---|---|---|---|---|---|---|",
+        "| agents | envs/agent | steps/chunk | median chunk (s) | agent-steps/s (updates) | env-steps/s | us / step "
+        "| spread | first chunk incl. compile (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['agents']} | {r['steps']} | {r['median_s']:.3f} | {r['agent_steps_per_s']:.0f} | "
+            f"| {r['agents']} | {r['n_envs']} | {r['steps']} | {r['median_s']:.3f} | {r['agent_steps_per_s']:.0f} | "
+            f"{r['env_steps_per_s']:.0f} | "
             f"{r['us_per_step']:.0f} | {r['spread']:.2f} | {r['first_chunk_s']:.1f} |"
         )
     u = ratio["rows"]["uniform_dqn"]

@@ -65,3 +65,16 @@ def test_sweep_writes_a_run_folder_and_plots_it(tmp_path):
     assert all(Path(p).stat().st_size > 0 for p in written) and len(written) == 3
     with pytest.raises(SystemExit, match="exists"):
         sweep.main(args)
+
+
+def test_time_limit_stops_at_a_chunk_boundary_and_says_so(tmp_path):
+    sweep = _load("sweep")
+    out = tmp_path / "cut"
+    args = ["--size", "5", "--max-steps", "10", "--episodes", "30", "--chunk", "10", "--variants", "dqn"]
+    args += ["--seeds", "1", "--eval-episodes", "2", "--learning-starts", "16", "--batch-size", "8"]
+    args += ["--buffer", "64", "--time-limit", "0", "--out", str(out)]
+    sweep.main(args)
+    config = json.loads((out / "config.json").read_text())
+    assert config["cut_short"] is True and config["chunks"] == 0 and config["episodes_max"] == 0
+    assert [r["budget"] for r in json.loads((out / "evals.json").read_text())] == ["final"]
+    assert "cut short by --time-limit 0 s" in (out / "summary.md").read_text()

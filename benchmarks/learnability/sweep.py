@@ -65,6 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
     a("--eps-decay", type=float, default=0.995)
     a("--chunk", type=int, default=500, help="env steps per jitted chunk")
     a("--eval-episodes", type=int, default=100)
+    a(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="seconds of training after which the program stops at a chunk boundary and evaluates (marked in "
+        "config.json and summary.md as cut short)",
+    )
     # traced (vmapped in the one program)
     a(
         "--variants",
@@ -238,7 +245,11 @@ def main(argv=None) -> Path:
     pending = list(budgets)
     n_chunks = 0
     max_chunks = -(-a.episodes * a.max_steps // (a.chunk * a.n_envs)) + 1
+    cut_short = False
     while n_chunks < max_chunks and not bool(np.all(trainer.is_done(state, hps, cfg))):
+        if a.time_limit is not None and time.time() - t0 >= a.time_limit:
+            cut_short = True
+            break
         state = chunk(state, hps)
         n_chunks += 1
         steps = int(np.asarray(state.step)[0]) * a.n_envs
@@ -252,7 +263,14 @@ def main(argv=None) -> Path:
             )
     train_seconds = time.time() - t0
     record(state, "final")
-    config.update(train_seconds=train_seconds, chunks=n_chunks)
+    eps_done = np.asarray(state.episode)
+    config.update(
+        train_seconds=train_seconds,
+        chunks=n_chunks,
+        cut_short=cut_short,
+        episodes_min=int(eps_done.min()),
+        episodes_max=int(eps_done.max()),
+    )
     (out / "config.json").write_text(json.dumps(config, indent=1, default=float))
     (out / "evals.json").write_text(json.dumps(records, indent=0))
     m = jax.device_get(state.metrics)
@@ -267,7 +285,14 @@ def main(argv=None) -> Path:
     (out / "summary.md").write_text(
         f"# {out.name}\n\n`{config['provenance']['command']}`\n\n{config['provenance']['device']}, "
         f"{config['provenance']['date']}, commit {config['provenance']['git_commit'][:8]}; "
-        f"{train_seconds:.0f} s of training (compile included) for {len(labels)} agents.\n\n"
+        f"{train_seconds:.0f} s of training (compile included) for {len(labels)} agents"
+        + (
+            f"; cut short by --time-limit {a.time_limit:g} s after {eps_done.min()}-{eps_done.max()} of "
+            f"{a.episodes} episodes"
+            if cut_short
+            else ""
+        )
+        + ".\n\n"
         f"Greedy success after the last episode on {a.eval_episodes} held-out episodes:\n\n{table}"
     )
     print(table)

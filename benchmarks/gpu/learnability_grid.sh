@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# One GPU command (under 10 minutes): the train step's profile and throughput, then the 20x20 Grid World
+# learnability programs and the 8x8 20-seed factorial side by side on the one GPU, each cut by its own time
+# limit so that everything is written before the command's limit. Results: $OUT/grid.tgz (run folders) and
+# $OUT/grid.log. From the repo root on the GPU machine, after the device install line:
+#   SWEEP_GIT_COMMIT=<commit> bash benchmarks/gpu/learnability_grid.sh
+# STAGES picks stages (default "maps factorial"; "bench" alone for timings, since it must run alone). Map programs share the GPU (XLA_PYTHON_CLIENT_MEM_FRACTION), so
+# their wall times are not throughput figures; the bench stage runs alone.
+set -u
+export PYTHONUNBUFFERED=1 PYTHONPATH="${PYTHONPATH:-}:$PWD"
+OUT=${OUT:-/tmp/out}
+STAGES=${STAGES:-"maps factorial"}
+MAP_SECONDS=${MAP_SECONDS:-300}
+R=/tmp/runs
+mkdir -p "$R" "$OUT"
+log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/grid.log"; }
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$OUT/grid.log" 2>&1
+SW=benchmarks/learnability/sweep.py
+
+if [[ $STAGES == *bench* ]]; then
+  log "profile"
+  timeout 200 python benchmarks/gpu/profile_step.py --agents 200 --n-envs 1,8 --steps 50 --repeats 3 \
+    --out "$R/bench" >"$R/profile.log" 2>&1 || log "profile rc=$?"
+  log "bench_train"
+  timeout 200 python benchmarks/bench_train.py --agents 200,500 --n-envs 1,8 --steps 200 --repeats 3 \
+    --ratio-agents 20 --buffer stratified,pallas --out "$R/bench" >"$R/bench.log" 2>&1 || log "bench rc=$?"
+  tail -40 "$R/bench/bench_train.md" "$R/bench/profile_step.md" >>"$OUT/grid.log" 2>&1
+fi
+
+pids=()
+if [[ $STAGES == *maps* ]]; then
+  log "maps (${MAP_SECONDS}s of training each)"
+  common=(--size 20 --densities 0.2 --time-limit "$MAP_SECONDS" --eval-episodes 100 --chunk 500)
+  # 1: the readings at 8 envs per agent and Table 2's buffer/sync: egocentric, lr, loss, two variants
+  XLA_PYTHON_CLIENT_MEM_FRACTION=0.22 python $SW "${common[@]}" --max-steps 300 --n-envs 8 --episodes 100000 \
+    --budgets 125000,250000,500000,1000000,2000000,4000000 --variants dqn,ss_per --egocentric 0,1 \
+    --lrs 1e-3,3e-4 --losses squared,huber --seeds 3 --out "$R/g20-d0.2-nenv8-readings" \
+    >"$R/map1.log" 2>&1 &
+  pids+=($!)
+  # 2: a larger-budget DQN setting (100k buffer, sync every 500 updates, slower epsilon decay), five schemes
+  XLA_PYTHON_CLIENT_MEM_FRACTION=0.22 python $SW "${common[@]}" --max-steps 300 --n-envs 8 --episodes 100000 \
+    --budgets 125000,250000,500000,1000000,2000000,4000000 --buffer 100000 --target-update 500 \
+    --eps-decay 0.9995 --variants dqn,per,ss,ss_per,ss_per+global-is --egocentric 1 --lrs 1e-3,3e-4 \
+    --seeds 3 --out "$R/g20-d0.2-nenv8-buf100k-sync500-eps9995" >"$R/map2.log" 2>&1 &
+  pids+=($!)
+  # 3: the paper's replay ratio (one env per agent, 500-step episodes), density 0.1 and 0.2, 10x the episodes
+  XLA_PYTHON_CLIENT_MEM_FRACTION=0.22 python $SW "${common[@]}" --densities 0.1,0.2 --max-steps 500 \
+    --n-envs 1 --episodes 10000 --learning-starts 1000 --budgets 50000,100000,200000,400000 \
+    --variants dqn,ss_per --egocentric 1 --seeds 3 --out "$R/g20-nenv1-ego-density" >"$R/map3.log" 2>&1 &
+  pids+=($!)
+fi
+
+if [[ $STAGES == *factorial* ]]; then
+  log "factorial (8x8 small protocol, 20 seeds)"
+  # the paper's four schemes x {sparse, shaped} with eq. (5) IS weights, then SS-PER-DQN with global IS
+  (
+    export XLA_PYTHON_CLIENT_MEM_FRACTION=0.2
+    timeout 400 python train.py --preset small --variants dqn,per,ss,ss_per --reward-modes sparse,shaped \
+      --seeds 20 --eval-episodes 200 --out "$R" --run-name grid8-small-factorial --no-progress \
+      --no-compile-cache >"$R/fact1.log" 2>&1
+    timeout 200 python train.py --preset small --variants ss_per --is-weights global \
+      --reward-modes sparse,shaped --seeds 20 --eval-episodes 200 --out "$R" \
+      --run-name grid8-small-factorial-ss_per-global-is --no-progress --no-compile-cache >"$R/fact2.log" 2>&1
+  ) &
+  pids+=($!)
+fi
+
+for p in "${pids[@]}"; do wait "$p" || log "job $p rc=$?"; done
+log "done; packing"
+for f in "$R"/*.log; do echo "== $f" >>"$OUT/grid.log"; tail -15 "$f" >>"$OUT/grid.log"; done
+# no checkpoints or policies travel back: run folders keep their records, tables and figures
+tar czf "$OUT/grid.tgz" -C "$R" --exclude=checkpoints --exclude=policies --exclude='*.tfevents*' .
+ls -la "$OUT" >>"$OUT/grid.log"
+log "end"
