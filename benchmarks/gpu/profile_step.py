@@ -26,7 +26,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import jax  # noqa: E402
-
 from bench_train import VARIANTS, compiled_chunk, make_env, timed  # noqa: E402
 
 
