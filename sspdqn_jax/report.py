@@ -3,7 +3,7 @@
 A run folder (written by train.py) holds `agents.json` (one label per agent: variant, reward_mode, seed),
 `metrics.npz` (per-episode training records, [agents, episodes]), `eval.npz` (per-test-episode greedy results,
 [agents, test episodes], plus paths for Figure 3) and `latency.json`. This module is the only writer of
-`summary.json`, `aggregate.json`, `table.md` and the figures, so a report can always be regenerated from the raw
+`summary.json`, `aggregate.json`, `table.md` (with the paper's claims checked, `sspdqn_jax.claims`) and the figures, so a report can always be regenerated from the raw
 data.
 """
 
@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sspdqn_jax import claims
 from sspdqn_jax import evaluate as ev
 from sspdqn_jax.experiment import PAPER_REWARD
 from sspdqn_jax.io import atomic_file, atomic_write_json, atomic_write_text
@@ -335,6 +336,7 @@ def table_markdown(summary: dict, config: dict) -> str:
                 f"{w['metric']} | {w['t']:.3g} | {w['p']:.3g} |"
             )
     lines += aggregate_markdown(summary.get("aggregate", []))
+    lines += claims.claims_markdown(summary.get("claims", []), keys)
     return "\n".join(lines) + "\n"
 
 
@@ -492,6 +494,7 @@ def make_report(run_dir: str | Path, figures: bool = True) -> dict:
     summary = summarize(rows, sweep_keys(run["agents"]))
     label_keys = list(dict.fromkeys(k for a in run["agents"] for k in a))
     summary["aggregate"] = aggregate_groups(rows, label_keys)
+    summary["claims"] = claims.check_claims(rows, summary["sweep"])
     summary["per_agent"] = rows
     atomic_write_json(run_dir / "aggregate.json", summary["aggregate"])
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=float))

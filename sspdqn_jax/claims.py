@@ -1,0 +1,225 @@
+"""The paper's ablation claims checked against run folders: holds / does not hold / cannot tell.
+
+    python -m sspdqn_jax.claims results/RUN [results/RUN ...] [--out DIR]
+
+Each claim is an ordering of the four schemes on one per-agent metric (Table 3 and Section 3.4). It is tested
+pair by pair along the claimed order (SS-PER > SS, SS > PER, PER > DQN for success), with Welch's two-tailed
+t-test over seeds (the paper's test) at `alpha`, each side's interquartile mean and its bootstrap confidence
+interval beside it. A pair is "as claimed" when the difference of means has the claimed sign and p < alpha,
+"reversed" when it has the other sign and p < alpha, "n.s." otherwise. A claim **holds** when every pair is as
+claimed, **does not hold** when some pair is reversed, and **cannot tell** otherwise (the seeds do not
+separate the schemes either way).
+
+Comparisons: the same reward for all four schemes (sparse; shaped), and the paper's assignment (baselines
+sparse, SS-PER-DQN shaped). Agents that never meet the convergence rule count as converging at the last
+episode (censored at the budget, so a scheme that never converges cannot win that claim). Path length is the
+mean over an agent's successful test episodes; agents with none are left out of that claim. A run folder
+trained with `--is-weights global` contributes its SS-PER agents as `ss_per+global-is`, and every claim is
+checked a second time with that variant in SS-PER-DQN's place.
+"""
+
+import argparse
+from collections import defaultdict
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from sspdqn_jax import evaluate as ev
+from sspdqn_jax.experiment import PAPER_REWARD
+from sspdqn_jax.io import atomic_write_json, atomic_write_text
+
+GLOBAL_IS = "ss_per+global-is"
+
+
+class Claim(NamedTuple):
+    name: str
+    metric: str  # a per-agent key of report.per_agent_stats
+    higher_is_better: bool
+    order: tuple  # best first, as the paper claims it
+    paper: str  # the paper's figures, for the reader
+
+
+CLAIMS = (
+    Claim("success ordering", "success_rate", True, ("ss_per", "ss", "per", "dqn"),
+          "Table 3 (Grid World): 94.5 > 88.0 > 82.5 > 71.0 %; Gazebo 89.0 > 82.0 > 75.0 > 63.5 %"),
+    Claim("convergence ordering", "convergence_episode", False, ("ss_per", "ss", "per", "dqn"),
+          "Table 3: episode 280 < 350 < 420 < 600 (Gazebo 380 < 480 < 560 < 700)"),
+    Claim("path-length ordering", "path_length", False, ("ss_per", "ss", "per", "dqn"),
+          "Table 3: 23.4 < 25.8 < 27.2 < 31.0 steps (Gazebo 31.7 < 34.2 < 36.1 < 40.5)"),
+    Claim("early-slope ordering", "slope_early", True, ("ss_per", "ss", "per"),
+          "Section 3.4: early-phase reward slope 0.021 > 0.018 (SS only) > 0.014 (PER only)"),
+)  # fmt: skip
+
+COMPARISONS = {
+    "sparse": dict.fromkeys(("dqn", "per", "ss", "ss_per"), "sparse"),
+    "shaped": dict.fromkeys(("dqn", "per", "ss", "ss_per"), "shaped"),
+    "paper assignment": PAPER_REWARD,
+}
+
+
+def claim_values(rows: list[dict], metric: str) -> np.ndarray:
+    """Per-agent values of `metric`, with non-converged agents censored at their episode count."""
+    out = []
+    for r in rows:
+        v = r.get(metric, np.nan)
+        if metric == "convergence_episode" and not np.isfinite(v):
+            v = float(r.get("episodes", np.nan))
+        out.append(v)
+    v = np.asarray(out, np.float64)
+    return v[np.isfinite(v)]
+
+
+def _side(vals: np.ndarray) -> dict:
+    from sspdqn_jax.report import iqm, iqm_ci
+
+    lo, hi = iqm_ci([vals])
+    return dict(
+        n=int(len(vals)),
+        iqm=iqm(vals) if len(vals) else None,
+        ci=[lo, hi] if np.isfinite(lo) else None,
+        mean=float(vals.mean()) if len(vals) else None,
+    )
+
+
+def compare_pair(better: np.ndarray, worse: np.ndarray, higher_is_better: bool, alpha: float) -> dict:
+    """Welch's test of the claimed-better side against the claimed-worse side."""
+    t, p = ev.welch_t(better, worse)
+    diff = (better.mean() - worse.mean()) if len(better) and len(worse) else np.nan
+    if not higher_is_better:
+        diff = -diff
+    if np.isfinite(p) and p < alpha and np.isfinite(diff) and diff != 0:
+        outcome = "as claimed" if diff > 0 else "reversed"
+    else:
+        outcome = "n.s."
+    return dict(t=t, p=p, outcome=outcome)
+
+
+def verdict(outcomes: list[str]) -> str:
+    if any(o == "reversed" for o in outcomes):
+        return "does not hold"
+    if outcomes and all(o == "as claimed" for o in outcomes):
+        return "holds"
+    return "cannot tell"
+
+
+def check_claims(rows: list[dict], sweep_keys=(), alpha: float = 0.05) -> list[dict]:
+    """One record per (claim, comparison, full method, sweep point) whose schemes are all present in `rows`."""
+    groups = defaultdict(list)
+    for r in rows:
+        groups[(r["variant"], r["reward_mode"], *(r[k] for k in sweep_keys))].append(r)
+    points = sorted({k[2:] for k in groups}, key=str)
+    fulls = ["ss_per"] + ([GLOBAL_IS] if any(k[0] == GLOBAL_IS for k in groups) else [])
+    out = []
+    for claim in CLAIMS:
+        for cmp_name, rewards in COMPARISONS.items():
+            for full in fulls:
+                for point in points:
+                    names = [full if v == "ss_per" else v for v in claim.order]
+                    keys = [(n, rewards[v], *point) for n, v in zip(names, claim.order, strict=True)]
+                    if not all(k in groups for k in keys):
+                        continue
+                    vals = [claim_values(groups[k], claim.metric) for k in keys]
+                    pairs = []
+                    for i in range(len(keys) - 1):
+                        pairs.append(
+                            dict(
+                                better=names[i],
+                                worse=names[i + 1],
+                                **compare_pair(vals[i], vals[i + 1], claim.higher_is_better, alpha),
+                            )
+                        )
+                    out.append(
+                        dict(
+                            claim=claim.name,
+                            metric=claim.metric,
+                            higher_is_better=claim.higher_is_better,
+                            paper=claim.paper,
+                            comparison=cmp_name,
+                            full_method=full,
+                            **dict(zip(sweep_keys, point, strict=True)),
+                            verdict=verdict([p["outcome"] for p in pairs]),
+                            schemes={n: _side(v) for n, v in zip(names, vals, strict=True)},
+                            pairs=pairs,
+                            alpha=alpha,
+                        )
+                    )
+    return out
+
+
+def claims_markdown(records: list[dict], sweep_keys=()) -> list[str]:
+    if not records:
+        return []
+    lines = [
+        "",
+        f"## The paper's claims (Welch's two-tailed test along the claimed order, alpha {records[0]['alpha']:g})",
+        "",
+        "IQM [95% bootstrap CI] per scheme, best-claimed first; pair outcomes as claimed / reversed / n.s. "
+        "(`python -m sspdqn_jax.claims` says how they are decided).",
+        "",
+        "| Claim | Comparison | "
+        + "".join(f"{k} | " for k in sweep_keys)
+        + "Verdict | Schemes | Pairs (p) |",
+        "|" + "---|" * (5 + len(sweep_keys)),
+    ]
+    for r in records:
+        scale = 100.0 if r["metric"] == "success_rate" else 1.0
+        schemes = "; ".join(
+            f"{n} {s['iqm'] * scale:.3g}"
+            + (f" [{s['ci'][0] * scale:.3g}, {s['ci'][1] * scale:.3g}]" if s["ci"] else "")
+            + f" (n={s['n']})"
+            if s["iqm"] is not None
+            else f"{n} n/a"
+            for n, s in r["schemes"].items()
+        )
+        sym = ">" if r["higher_is_better"] else "<"
+        pairs = "; ".join(
+            f"{p['better']}{sym}{p['worse']}: {p['outcome']} ({p['p']:.2g})" for p in r["pairs"]
+        )
+        full = "" if r["full_method"] == "ss_per" else f" ({r['full_method']})"
+        point = "".join(f"{r[k]} | " for k in sweep_keys)
+        lines.append(
+            f"| {r['claim']}{full} | {r['comparison']} | {point}**{r['verdict']}** | {schemes} | {pairs} |"
+        )
+    return lines
+
+
+def rows_of(run_dir: Path) -> tuple[list[dict], list[str]]:
+    """Per-agent rows of a run folder (report.per_agent_stats) with the global-IS SS-PER agents renamed."""
+    from sspdqn_jax import report
+
+    run = report.load_run(run_dir)
+    rows = report.per_agent_stats(run)
+    exp = run["config"].get("experiment", run["config"].get("args", {}))
+    if exp.get("is_weights") == "global":
+        for r in rows:
+            if r["variant"] == "ss_per":
+                r["variant"] = GLOBAL_IS
+    return rows, report.sweep_keys(run["agents"])
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run_dirs", nargs="+", help="run folders written by train.py (pooled by label)")
+    p.add_argument("--alpha", type=float, default=0.05)
+    p.add_argument("--out", help="folder for claims.json and claims.md (default: the first run folder)")
+    a = p.parse_args(argv)
+    if not 0 < a.alpha < 1:
+        p.error(f"--alpha must be in (0, 1), got {a.alpha}")
+    rows, keys = [], None
+    for d in a.run_dirs:
+        r, k = rows_of(Path(d))
+        if keys is not None and k != keys:
+            p.error(f"{d} sweeps {k}, the first folder sweeps {keys}: pool only runs of one sweep")
+        rows, keys = rows + r, k
+    records = check_claims(rows, keys, a.alpha)
+    out = Path(a.out or a.run_dirs[0])
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "claims.json", dict(runs=[str(d) for d in a.run_dirs], claims=records))
+    text = "\n".join(["# The paper's claims on " + ", ".join(a.run_dirs), *claims_markdown(records, keys)])
+    atomic_write_text(out / "claims.md", text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

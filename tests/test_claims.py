@@ -1,0 +1,106 @@
+"""sspdqn_jax.claims: each verdict from synthetic per-agent rows whose answer is known, and the CLI on a run."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sspdqn_jax import claims
+
+ORDER = ("ss_per", "ss", "per", "dqn")
+
+
+def rows_with(success_by_variant, reward="shaped", seeds=20, noise=0.01, seed=0, **extra):
+    rng = np.random.default_rng(seed)
+    rows = []
+    for v, mean in success_by_variant.items():
+        for s in range(seeds):
+            rows.append(
+                dict(
+                    variant=v,
+                    reward_mode=reward,
+                    seed=s,
+                    episodes=1000,
+                    success_rate=float(mean + noise * rng.standard_normal()),
+                    **extra,
+                )
+            )
+    return rows
+
+
+def verdicts(records, claim="success ordering", comparison="shaped"):
+    return [r["verdict"] for r in records if r["claim"] == claim and r["comparison"] == comparison]
+
+
+def test_the_claimed_order_with_separated_seeds_holds():
+    recs = claims.check_claims(rows_with(dict(zip(ORDER, (0.9, 0.8, 0.7, 0.6), strict=True))))
+    assert verdicts(recs) == ["holds"]
+    (rec,) = [r for r in recs if r["claim"] == "success ordering"]
+    assert [p["outcome"] for p in rec["pairs"]] == ["as claimed"] * 3
+    assert rec["schemes"]["ss_per"]["iqm"] == pytest.approx(0.9, abs=0.01)
+    assert rec["schemes"]["ss_per"]["ci"][0] < 0.9 < rec["schemes"]["ss_per"]["ci"][1] + 0.01
+
+
+def test_one_significant_reversal_means_the_claim_does_not_hold():
+    recs = claims.check_claims(rows_with(dict(zip(ORDER, (0.6, 0.8, 0.7, 0.5), strict=True))))
+    (rec,) = [r for r in recs if r["claim"] == "success ordering"]
+    assert rec["verdict"] == "does not hold"
+    assert [p["outcome"] for p in rec["pairs"]] == ["reversed", "as claimed", "as claimed"]
+
+
+def test_schemes_the_seeds_cannot_separate_cannot_tell():
+    recs = claims.check_claims(rows_with(dict.fromkeys(ORDER, 0.5), noise=0.1))
+    assert verdicts(recs) == ["cannot tell"]
+
+
+def test_missing_schemes_or_comparisons_are_not_reported():
+    recs = claims.check_claims(rows_with({"ss_per": 0.9, "dqn": 0.5}))
+    assert recs == []
+    recs = claims.check_claims(rows_with(dict(zip(ORDER, (0.9, 0.8, 0.7, 0.6), strict=True))))
+    assert {r["comparison"] for r in recs} == {"shaped"}  # no sparse agents, no paper assignment
+
+
+def test_lower_is_better_and_non_convergence_is_censored_at_the_budget():
+    rows = []
+    for v, conv in zip(ORDER, (100.0, 200.0, 300.0, np.nan), strict=True):
+        for s in range(5):
+            rows.append(dict(variant=v, reward_mode="shaped", seed=s, episodes=1000,
+                             convergence_episode=conv + s))  # fmt: skip
+    (rec,) = [r for r in claims.check_claims(rows) if r["claim"] == "convergence ordering"]
+    assert rec["verdict"] == "holds"
+    assert rec["schemes"]["dqn"]["mean"] == 1000.0  # never converged: the last episode
+
+
+def test_global_is_runs_are_checked_in_ss_per_s_place():
+    rows = rows_with(dict(zip(ORDER, (0.5, 0.8, 0.7, 0.6), strict=True)))
+    rows += rows_with({claims.GLOBAL_IS: 0.95}, seed=1)
+    recs = [r for r in claims.check_claims(rows) if r["claim"] == "success ordering"]
+    assert {(r["full_method"], r["verdict"]) for r in recs} == {
+        ("ss_per", "does not hold"),
+        (claims.GLOBAL_IS, "holds"),
+    }
+    md = "\n".join(claims.claims_markdown(recs))
+    assert "(ss_per+global-is)" in md and "**holds**" in md
+
+
+def test_sweep_points_are_checked_separately():
+    rows = rows_with(dict(zip(ORDER, (0.9, 0.8, 0.7, 0.6), strict=True)), lr=1e-3)
+    rows += rows_with(dict(zip(ORDER, (0.6, 0.7, 0.8, 0.9), strict=True)), lr=1e-4)
+    recs = [r for r in claims.check_claims(rows, ["lr"]) if r["claim"] == "success ordering"]
+    assert {(r["lr"], r["verdict"]) for r in recs} == {(1e-3, "holds"), (1e-4, "does not hold")}
+
+
+def test_cli_rejects_a_bad_alpha(capsys):
+    with pytest.raises(SystemExit):
+        claims.main(["x", "--alpha", "1.5"])
+    assert "--alpha must be in (0, 1)" in capsys.readouterr().err
+
+
+def test_cli_on_a_recorded_run(tmp_path):
+    run = str(Path(__file__).resolve().parents[1] / "results" / "cpu-grid8-factorial")
+    claims.main([run, "--out", str(tmp_path)])
+    data = json.loads((tmp_path / "claims.json").read_text())
+    assert data["runs"] == [run] and data["claims"]
+    assert {r["verdict"] for r in data["claims"]} <= {"holds", "does not hold", "cannot tell"}
+    assert "## The paper's claims" in (tmp_path / "claims.md").read_text()
