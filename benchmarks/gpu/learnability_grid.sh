@@ -4,13 +4,13 @@
 # limit so that everything is written before the command's limit. Results: $OUT/grid.tgz (run folders) and
 # $OUT/grid.log. From the repo root on the GPU machine, after the device install line:
 #   SWEEP_GIT_COMMIT=<commit> bash benchmarks/gpu/learnability_grid.sh
-# STAGES picks stages (default "maps factorial"; "bench" alone for timings, since it must run alone). Map programs share the GPU (XLA_PYTHON_CLIENT_MEM_FRACTION), so
+# STAGES picks stages (default "bench maps factorial"; bench runs first and alone, its timings are the figures). Map programs share the GPU (XLA_PYTHON_CLIENT_MEM_FRACTION), so
 # their wall times are not throughput figures; the bench stage runs alone.
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH="${PYTHONPATH:-}:$PWD"
 OUT=${OUT:-/tmp/out}
-STAGES=${STAGES:-"maps factorial"}
-MAP_SECONDS=${MAP_SECONDS:-300}
+STAGES=${STAGES:-"bench maps factorial"}
+MAP_SECONDS=${MAP_SECONDS:-240}
 R=/tmp/runs
 mkdir -p "$R" "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/grid.log"; }
@@ -19,10 +19,10 @@ SW=benchmarks/learnability/sweep.py
 
 if [[ $STAGES == *bench* ]]; then
   log "profile"
-  timeout 200 python benchmarks/gpu/profile_step.py --agents 200 --n-envs 1,8 --steps 50 --repeats 3 \
+  timeout 150 python benchmarks/gpu/profile_step.py --agents 200 --n-envs 1,8 --steps 50 --repeats 3 \
     --out "$R/bench" >"$R/profile.log" 2>&1 || log "profile rc=$?"
   log "bench_train"
-  timeout 200 python benchmarks/bench_train.py --agents 200,500 --n-envs 1,8 --steps 200 --repeats 3 \
+  timeout 200 python benchmarks/bench_train.py --agents 500 --n-envs 1,8 --steps 200 --repeats 3 \
     --ratio-agents 20 --buffer stratified,pallas --out "$R/bench" >"$R/bench.log" 2>&1 || log "bench rc=$?"
   tail -40 "$R/bench/bench_train.md" "$R/bench/profile_step.md" >>"$OUT/grid.log" 2>&1
 fi
