@@ -27,6 +27,10 @@ if [[ $STAGES == *bench* ]]; then
   tail -40 "$R/bench/bench_train.md" "$R/bench/profile_step.md" >>"$OUT/grid.log" 2>&1
 fi
 
+# what is left of the command's 10 minutes bounds the training: 150 s for compiling, evaluating and packing
+left=$((${COMMAND_SECONDS:-570} - SECONDS))
+(( MAP_SECONDS > left - 150 )) && MAP_SECONDS=$((left - 150))
+log "$left s left; ${MAP_SECONDS} s of training per map program"
 pids=()
 if [[ $STAGES == *maps* ]]; then
   log "maps (${MAP_SECONDS}s of training each)"
@@ -55,10 +59,10 @@ if [[ $STAGES == *factorial* ]]; then
   # the paper's four schemes x {sparse, shaped} with eq. (5) IS weights, then SS-PER-DQN with global IS
   (
     export XLA_PYTHON_CLIENT_MEM_FRACTION=0.2
-    timeout 400 python train.py --preset small --variants dqn,per,ss,ss_per --reward-modes sparse,shaped \
+    timeout $((left - 60)) python train.py --preset small --variants dqn,per,ss,ss_per --reward-modes sparse,shaped \
       --seeds 20 --eval-episodes 200 --out "$R" --run-name grid8-small-factorial --no-progress \
       --no-compile-cache >"$R/fact1.log" 2>&1
-    timeout 200 python train.py --preset small --variants ss_per --is-weights global \
+    timeout $((left - 60 - SECONDS)) python train.py --preset small --variants ss_per --is-weights global \
       --reward-modes sparse,shaped --seeds 20 --eval-episodes 200 --out "$R" \
       --run-name grid8-small-factorial-ss_per-global-is --no-progress --no-compile-cache >"$R/fact2.log" 2>&1
   ) &
