@@ -62,7 +62,7 @@ if [[ $STAGES == *factorial* ]]; then
     timeout $((left - 60)) python train.py --preset small --variants dqn,per,ss,ss_per --reward-modes sparse,shaped \
       --seeds 20 --eval-episodes 200 --out "$R" --run-name grid8-small-factorial --no-progress \
       --no-compile-cache >"$R/fact1.log" 2>&1
-    timeout $((left - 60 - SECONDS)) python train.py --preset small --variants ss_per --is-weights global \
+    timeout $((${COMMAND_SECONDS:-570} - 60 - SECONDS)) python train.py --preset small --variants ss_per --is-weights global \
       --reward-modes sparse,shaped --seeds 20 --eval-episodes 200 --out "$R" \
       --run-name grid8-small-factorial-ss_per-global-is --no-progress --no-compile-cache >"$R/fact2.log" 2>&1
   ) &
