@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# One GPU command (under 10 minutes): the lidar robot's learnability programs and its 20-seed factorial, side by
+# side on the one GPU, each cut by its own --time-limit so that everything is written before the command's
+# limit; then (GRID_FACTORIAL="train.py flags") a 20x20 Grid World factorial beside them. Results:
+# $OUT/lidar.tgz (run folders without checkpoints) and $OUT/lidar.log. From the repo root on the GPU machine,
+# after the device install line (mujoco wheels):
+#   bash benchmarks/gpu/learnability_lidar.sh
+# Programs share the GPU (XLA_PYTHON_CLIENT_MEM_FRACTION), so their wall times are not throughput figures.
+set -u
+export PYTHONUNBUFFERED=1 PYTHONPATH="${PYTHONPATH:-}:$PWD"
+OUT=${OUT:-/tmp/out}
+TRAIN_SECONDS=${TRAIN_SECONDS:-330}
+R=/tmp/runs
+mkdir -p "$R" "$OUT"
+log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/lidar.log"; }
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$OUT/lidar.log" 2>&1
+common=(--out "$R" --no-progress --no-compile-cache --time-limit "$TRAIN_SECONDS")
+pids=()
+run() {  # run NAME MEM_FRACTION train.py flags...
+  local name=$1 mem=$2
+  shift 2
+  XLA_PYTHON_CLIENT_MEM_FRACTION=$mem timeout $((TRAIN_SECONDS + 200)) python train.py "$@" "${common[@]}" \
+    --run-name "$name" >"$R/$name.log" 2>&1 &
+  pids+=($!)
+  log "started $name"
+}
+
+# the map: the readings at the paper's replay ratio (one env per agent), 4x the paper's episodes ...
+run lidar-map-nenv1-lr-loss 0.15 --preset paper --env lidar --scenario static --variants dqn,ss_per \
+  --reward-modes shaped --lr 1e-3,3e-4 --loss squared,huber --seeds 3 --episodes 4000
+# ... and eight envs per agent (one update per 8 env steps), all four schemes
+run lidar-map-nenv8 0.15 --preset paper --env lidar --scenario static --variants dqn,per,ss,ss_per \
+  --reward-modes shaped --n-envs 8 --episodes 16000 --seeds 3
+# the factorial on the paper's protocol (where DQN learns): four schemes x {sparse, shaped} x 20 seeds,
+# then SS-PER-DQN with global IS weights
+run lidar-static-factorial 0.2 --preset paper --env lidar --scenario static --variants dqn,per,ss,ss_per \
+  --reward-modes sparse,shaped --seeds 20
+run lidar-static-factorial-ss_per-global-is 0.1 --preset paper --env lidar --scenario static --variants ss_per \
+  --is-weights global --reward-modes sparse,shaped --seeds 20
+if [[ -n ${GRID_FACTORIAL:-} ]]; then
+  # shellcheck disable=SC2086  # the flags are meant to split
+  run grid-factorial 0.2 $GRID_FACTORIAL --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --seeds 20
+  # shellcheck disable=SC2086
+  run grid-factorial-ss_per-global-is 0.1 $GRID_FACTORIAL --variants ss_per --is-weights global \
+    --reward-modes sparse,shaped --seeds 20
+fi
+
+for p in "${pids[@]}"; do wait "$p" || log "job $p rc=$?"; done
+log "done; packing"
+for f in "$R"/*.log; do echo "== $f" >>"$OUT/lidar.log"; tail -12 "$f" >>"$OUT/lidar.log"; done
+tar czf "$OUT/lidar.tgz" -C "$R" --exclude=checkpoints --exclude=policies --exclude='*.tfevents*' .
+ls -la "$OUT" >>"$OUT/lidar.log"
+log "end"
