@@ -4,7 +4,7 @@
 # limit so that everything is written before the command's limit. Results: $OUT/grid.tgz (run folders) and
 # $OUT/grid.log. From the repo root on the GPU machine, after the device install line:
 #   SWEEP_GIT_COMMIT=<commit> bash benchmarks/gpu/learnability_grid.sh
-# STAGES picks stages (default "bench maps factorial"; bench runs first and alone, its timings are the figures). Map programs share the GPU (XLA_PYTHON_CLIENT_MEM_FRACTION), so
+# STAGES picks stages (default "bench maps factorial"; bench runs first and alone, its timings are the figures). Map programs share the GPU (XLA_PYTHON_CLIENT_PREALLOCATE=false), so
 # their wall times are not throughput figures; the bench stage runs alone.
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH="${PYTHONPATH:-}:$PWD"
@@ -36,19 +36,19 @@ if [[ $STAGES == *maps* ]]; then
   log "maps (${MAP_SECONDS}s of training each)"
   common=(--size 20 --densities 0.2 --time-limit "$MAP_SECONDS" --eval-episodes 100 --chunk 500)
   # 1: the readings at 8 envs per agent and Table 2's buffer/sync: egocentric, lr, loss, two variants
-  XLA_PYTHON_CLIENT_MEM_FRACTION=0.22 python $SW "${common[@]}" --max-steps 300 --n-envs 8 --episodes 100000 \
+  XLA_PYTHON_CLIENT_PREALLOCATE=false python $SW "${common[@]}" --max-steps 300 --n-envs 8 --episodes 100000 \
     --budgets 125000,250000,500000,1000000,2000000,4000000 --variants dqn,ss_per --egocentric 0,1 \
     --lrs 1e-3,3e-4 --losses squared,huber --seeds 3 --out "$R/g20-d0.2-nenv8-readings" \
     >"$R/map1.log" 2>&1 &
   pids+=($!)
   # 2: a larger-budget DQN setting (100k buffer, sync every 500 updates, slower epsilon decay), five schemes
-  XLA_PYTHON_CLIENT_MEM_FRACTION=0.22 python $SW "${common[@]}" --max-steps 300 --n-envs 8 --episodes 100000 \
+  XLA_PYTHON_CLIENT_PREALLOCATE=false python $SW "${common[@]}" --max-steps 300 --n-envs 8 --episodes 100000 \
     --budgets 125000,250000,500000,1000000,2000000,4000000 --buffer 100000 --target-update 500 \
     --eps-decay 0.9995 --variants dqn,per,ss,ss_per,ss_per+global-is --egocentric 1 --lrs 1e-3,3e-4 \
     --seeds 3 --out "$R/g20-d0.2-nenv8-buf100k-sync500-eps9995" >"$R/map2.log" 2>&1 &
   pids+=($!)
   # 3: the paper's replay ratio (one env per agent, 500-step episodes), density 0.1 and 0.2, 10x the episodes
-  XLA_PYTHON_CLIENT_MEM_FRACTION=0.22 python $SW "${common[@]}" --densities 0.1,0.2 --max-steps 500 \
+  XLA_PYTHON_CLIENT_PREALLOCATE=false python $SW "${common[@]}" --densities 0.1,0.2 --max-steps 500 \
     --n-envs 1 --episodes 10000 --learning-starts 1000 --budgets 50000,100000,200000,400000 \
     --variants dqn,ss_per --egocentric 1 --seeds 3 --out "$R/g20-nenv1-ego-density" >"$R/map3.log" 2>&1 &
   pids+=($!)
@@ -58,7 +58,7 @@ if [[ $STAGES == *factorial* ]]; then
   log "factorial (8x8 small protocol, 20 seeds)"
   # the paper's four schemes x {sparse, shaped} with eq. (5) IS weights, then SS-PER-DQN with global IS
   (
-    export XLA_PYTHON_CLIENT_MEM_FRACTION=0.2
+    export XLA_PYTHON_CLIENT_PREALLOCATE=false
     timeout $((left - 60)) python train.py --preset small --variants dqn,per,ss,ss_per --reward-modes sparse,shaped \
       --seeds 20 --eval-episodes 200 --out "$R" --run-name grid8-small-factorial --no-progress \
       --no-compile-cache >"$R/fact1.log" 2>&1

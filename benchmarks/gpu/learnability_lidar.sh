@@ -5,7 +5,7 @@
 # $OUT/lidar.tgz (run folders without checkpoints) and $OUT/lidar.log. From the repo root on the GPU machine,
 # after the device install line (mujoco wheels):
 #   bash benchmarks/gpu/learnability_lidar.sh
-# Programs share the GPU (XLA_PYTHON_CLIENT_MEM_FRACTION), so their wall times are not throughput figures.
+# Programs share the GPU (XLA_PYTHON_CLIENT_PREALLOCATE=false), so their wall times are not throughput figures.
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH="${PYTHONPATH:-}:$PWD"
 OUT=${OUT:-/tmp/out}
@@ -16,32 +16,33 @@ log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/lidar.log"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$OUT/lidar.log" 2>&1
 common=(--out "$R" --no-progress --no-compile-cache --time-limit "$TRAIN_SECONDS")
 pids=()
-run() {  # run NAME MEM_FRACTION train.py flags...
-  local name=$1 mem=$2
-  shift 2
-  XLA_PYTHON_CLIENT_MEM_FRACTION=$mem timeout $((TRAIN_SECONDS + 200)) python train.py "$@" "${common[@]}" \
+run() {  # run NAME train.py flags...
+  local name=$1
+  shift
+  XLA_PYTHON_CLIENT_PREALLOCATE=false timeout $((TRAIN_SECONDS + 200)) python train.py "$@" "${common[@]}" \
     --run-name "$name" >"$R/$name.log" 2>&1 &
   pids+=($!)
   log "started $name"
 }
 
-# the map: the readings at the paper's replay ratio (one env per agent), 4x the paper's episodes ...
-run lidar-map-nenv1-lr-loss 0.15 --preset paper --env lidar --scenario static --variants dqn,ss_per \
-  --reward-modes shaped --lr 1e-3,3e-4 --loss squared,huber --seeds 3 --episodes 4000
+# the map: the readings at the paper's replay ratio (one env per agent), 3x the paper's episodes ...
+run lidar-map-nenv1-lr-loss --preset paper --env lidar --scenario static --variants dqn,ss_per \
+  --reward-modes shaped --lr 1e-3,3e-4 --loss squared,huber --seeds 2 --episodes 3000
 # ... and eight envs per agent (one update per 8 env steps), all four schemes
-run lidar-map-nenv8 0.15 --preset paper --env lidar --scenario static --variants dqn,per,ss,ss_per \
-  --reward-modes shaped --n-envs 8 --episodes 16000 --seeds 3
-# the factorial on the paper's protocol (where DQN learns): four schemes x {sparse, shaped} x 20 seeds,
-# then SS-PER-DQN with global IS weights
-run lidar-static-factorial 0.2 --preset paper --env lidar --scenario static --variants dqn,per,ss,ss_per \
-  --reward-modes sparse,shaped --seeds 20
-run lidar-static-factorial-ss_per-global-is 0.1 --preset paper --env lidar --scenario static --variants ss_per \
-  --is-weights global --reward-modes sparse,shaped --seeds 20
+run lidar-map-nenv8 --preset paper --env lidar --scenario static --variants dqn,per,ss,ss_per \
+  --reward-modes shaped --n-envs 8 --episodes 16000 --seeds 2
+# the factorial's sparse half on the paper's protocol (where DQN learns): four schemes x 20 seeds, and
+# SS-PER-DQN with global IS weights; the shaped half is results/paper-lidar-static-20seeds and
+# results/lidar-static-ss_per-global-is-20seeds (same protocol), pooled by python -m sspdqn_jax.claims
+run lidar-static-sparse-20seeds --preset paper --env lidar --scenario static --variants dqn,per,ss,ss_per \
+  --reward-modes sparse --seeds 20
+run lidar-static-sparse-ss_per-global-is-20seeds --preset paper --env lidar --scenario static \
+  --variants ss_per --is-weights global --reward-modes sparse --seeds 20
 if [[ -n ${GRID_FACTORIAL:-} ]]; then
   # shellcheck disable=SC2086  # the flags are meant to split
-  run grid-factorial 0.2 $GRID_FACTORIAL --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --seeds 20
+  run grid-factorial $GRID_FACTORIAL --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --seeds 20
   # shellcheck disable=SC2086
-  run grid-factorial-ss_per-global-is 0.1 $GRID_FACTORIAL --variants ss_per --is-weights global \
+  run grid-factorial-ss_per-global-is $GRID_FACTORIAL --variants ss_per --is-weights global \
     --reward-modes sparse,shaped --seeds 20
 fi
 
