@@ -15,7 +15,9 @@ sparse, SS-PER-DQN shaped). Agents that never meet the convergence rule count as
 episode (censored at the budget, so a scheme that never converges cannot win that claim). Path length is the
 mean over an agent's successful test episodes; agents with none are left out of that claim. A run folder
 trained with `--is-weights global` contributes its SS-PER agents as `ss_per+global-is`, and every claim is
-checked a second time with that variant in SS-PER-DQN's place.
+checked a second time with that variant in SS-PER-DQN's place; so does a run that sweeps `--is-weights
+tier,global` (the other schemes' rows at global IS are left out: dqn and ss repeat their tier rows, and per at global IS
+is no claim of the paper).
 """
 
 import argparse
@@ -184,18 +186,31 @@ def claims_markdown(records: list[dict], sweep_keys=()) -> list[str]:
     return lines
 
 
+def claim_rows(rows: list[dict], sweep_keys, run_is_weights="tier") -> tuple[list[dict], list[str]]:
+    """Rows and sweep keys for `check_claims`: SS-PER agents with global IS weights (from the run's one
+    `is_weights` value or their label) renamed `ss_per+global-is`; the other schemes' rows at global IS left
+    out (dqn and ss repeat their tier rows, since they ignore IS; per at global IS is no claim of the paper)."""
+    run_is = run_is_weights if isinstance(run_is_weights, str) else run_is_weights[0]
+    kept = []
+    for r in rows:
+        r = dict(r)
+        if r.pop("is_weights", run_is) == "global":
+            if r["variant"] != "ss_per":
+                continue
+            r["variant"] = GLOBAL_IS
+        kept.append(r)
+    return kept, [k for k in sweep_keys if k != "is_weights"]
+
+
 def rows_of(run_dir: Path) -> tuple[list[dict], list[str]]:
-    """Per-agent rows of a run folder (report.per_agent_stats) with the global-IS SS-PER agents renamed."""
+    """A run folder's per-agent rows (report.per_agent_stats), prepared by `claim_rows`."""
     from sspdqn_jax import report
 
     run = report.load_run(run_dir)
-    rows = report.per_agent_stats(run)
     exp = run["config"].get("experiment", run["config"].get("args", {}))
-    if exp.get("is_weights") == "global":
-        for r in rows:
-            if r["variant"] == "ss_per":
-                r["variant"] = GLOBAL_IS
-    return rows, report.sweep_keys(run["agents"])
+    return claim_rows(
+        report.per_agent_stats(run), report.sweep_keys(run["agents"]), exp.get("is_weights") or "tier"
+    )
 
 
 def main(argv=None) -> None:

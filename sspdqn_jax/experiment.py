@@ -9,8 +9,8 @@ left at None takes the preset's value (`PRESETS`, over `DEFAULTS`); the resolved
 for the fields where None means something (no time limit, all devices, a derived run name, the other env's
 options).
 
-Agents are the cartesian product of the sweep values (`SWEEP_AXES`: the learning rate, the discount and the
-env's traced reward and map parameters, each a tuple), the variants, the reward modes and the seeds; every
+Agents are the cartesian product of the sweep values (`SWEEP_AXES`: the learning rate, the discount, the loss, the
+IS weights and the env's traced reward and map parameters, each a tuple), the variants, the reward modes and the seeds; every
 agent is one row of the vmapped HParams, so a sweep is still one XLA program. `agent_labels` names each agent
 by its variant, reward mode, seed and every swept value (an axis with more than one value).
 
@@ -35,7 +35,7 @@ PAPER_REWARD = {"dqn": "sparse", "per": "sparse", "ss": "sparse", "ss_per": "sha
 DEFAULTS: dict[str, Any] = dict(
     env="grid",
     scenario="static",
-    is_weights="tier",
+    is_weights=("tier",),
     replay_kernels=False,
     seed_start=0,
     fixed_map=False,
@@ -55,6 +55,7 @@ DEFAULTS: dict[str, Any] = dict(
     target_update=100,
     eps_decay=0.995,
     time_limit=None,
+    eval_budgets=None,
     out="results",
     run_name=None,
     figures=True,
@@ -100,12 +101,13 @@ PRESETS: dict[str, dict[str, Any]] = {
     ),
 }
 
-# Traced hyper-parameters that take a list: (learning rate, discount) per agent, and the env params they
-# reach (grid and lidar share the reward constants; density and egocentric are Grid World's).
+# Traced hyper-parameters that take a list: (learning rate, discount, loss, IS weights) per agent, and the env
+# params they reach (grid and lidar share the reward constants; density and egocentric are Grid World's).
 SWEEP_AXES = (
     "lr",
     "gamma",
     "loss",
+    "is_weights",
     "density",
     "egocentric",
     "lambda1",
@@ -115,7 +117,7 @@ SWEEP_AXES = (
     "r_collision",
     "c_step",
 )
-ENV_AXES = SWEEP_AXES[3:]
+ENV_AXES = SWEEP_AXES[4:]
 GRID_ONLY = ("grid_size", "density", "fixed_map", "egocentric")
 LIDAR_ONLY = ("scenario",)
 
@@ -140,6 +142,7 @@ class Spec:
     hi_open: bool = False
     choices: tuple = ()
     many: bool = False  # a tuple of values (a list of choices, or a sweep axis)
+    sweeps: bool = True  # a `many` field whose list is a sweep axis (else just a list)
     nullable: bool = False
     none: str = "unset"  # what None means, for the help text
 
@@ -160,7 +163,7 @@ class Spec:
             else:
                 s = what
             if self.many:
-                s += " (a comma list sweeps)"
+                s += " (a comma list sweeps)" if self.sweeps else " (a comma list)"
         return s
 
     def error(self, name: str, value: Any) -> str | None:
@@ -222,8 +225,10 @@ SPECS: dict[str, Spec] = dict(
     is_weights=Spec(
         str,
         "importance weights of the IS variants (per, ss_per): 'tier' = eq. (5) as the paper states it "
-        "(N = tier size); 'global' = each slot's true marginal probability (an ablation beyond the paper)",
+        "(N = tier size); 'global' = each slot's true marginal probability (an ablation beyond the paper); "
+        "traced per agent, so 'tier,global' sweeps both in one program (dqn and ss ignore it)",
         choices=("tier", "global"),
+        many=True,
     ),
     replay_kernels=Spec(
         bool,
@@ -272,6 +277,16 @@ SPECS: dict[str, Spec] = dict(
     eps_decay=Spec(float, "per-episode epsilon decay", lo=0.0, hi=1.0, lo_open=True),
     chunk_steps=Spec(int, "env steps per jitted chunk (the host acts between chunks)", lo=1),
     eval_episodes=Spec(int, "greedy test episodes per agent", lo=1),
+    eval_budgets=Spec(
+        int,
+        "also evaluate every agent greedily (on the same test episodes) once it has taken this many env steps, "
+        "at the first chunk boundary past each; written to budget_evals.json, drawn as success vs budget",
+        lo=1,
+        many=True,
+        sweeps=False,
+        nullable=True,
+        none="none",
+    ),
     time_limit=Spec(
         float,
         "stop training after this many seconds (checked between chunks; a resumed run counts its earlier "
@@ -320,7 +335,7 @@ class ExperimentConfig:
     scenario: str | None = None
     variants: tuple[str, ...] | None = None
     reward_modes: tuple[str, ...] | None = None
-    is_weights: str | None = None
+    is_weights: str | tuple[str, ...] | None = None
     replay_kernels: bool | None = None
     seeds: int | None = None
     seed_start: int | None = None
@@ -348,6 +363,7 @@ class ExperimentConfig:
     chunk_steps: int | None = None
     eval_episodes: int | None = None
     time_limit: float | None = None
+    eval_budgets: int | tuple[int, ...] | None = None
     out: str | None = None
     run_name: str | None = None
     figures: bool | None = None
@@ -410,6 +426,11 @@ class ExperimentConfig:
             e.append(
                 f"--learning-starts={self.learning_starts}: more than the {most} transitions an agent can "
                 "store ((--episodes + --n-envs - 1) x --max-steps), so no update would ever run"
+            )
+        if self.eval_budgets is not None and max(self.eval_budgets) > most:
+            e.append(
+                f"--eval-budgets={_show(self.eval_budgets)}: {max(self.eval_budgets)} is more than the {most} "
+                "env steps an agent can take ((--episodes + --n-envs - 1) x --max-steps)"
             )
         if self.run_name is not None:
             p = Path(self.run_name)

@@ -50,7 +50,9 @@ def load_run(run_dir: Path) -> dict:
     lat = run_dir / "latency.json"
     latency = json.loads(lat.read_text()) if lat.exists() else {}
     config = json.loads((run_dir / "config.json").read_text()) if (run_dir / "config.json").exists() else {}
-    return dict(agents=agents, metrics=metrics, evals=evals, latency=latency, config=config)
+    bud = run_dir / "budget_evals.json"
+    budgets = json.loads(bud.read_text()) if bud.exists() else []
+    return dict(agents=agents, metrics=metrics, evals=evals, latency=latency, config=config, budgets=budgets)
 
 
 def per_agent_stats(run: dict) -> list[dict]:
@@ -61,6 +63,8 @@ def per_agent_stats(run: dict) -> list[dict]:
         ret = m["ret"][i][written]
         row = dict(a)
         row["episodes"] = int(written.sum())
+        if "env_steps" in m and written.any():
+            row["env_steps"] = int(m["env_steps"][i][written][-1])
         if len(ret):
             row["convergence_episode"] = ev.convergence_episode(ret)
             row["slope_early"], row["slope_late"] = ev.phase_slopes(ret)
@@ -335,8 +339,9 @@ def table_markdown(summary: dict, config: dict) -> str:
                 + f"{w['baseline']} | {w['comparison']} | {w['ss_per_reward']} | {w['baseline_reward']} | "
                 f"{w['metric']} | {w['t']:.3g} | {w['p']:.3g} |"
             )
+    lines += budget_markdown(summary.get("budgets", []), keys)
     lines += aggregate_markdown(summary.get("aggregate", []))
-    lines += claims.claims_markdown(summary.get("claims", []), keys)
+    lines += claims.claims_markdown(summary.get("claims", []), [k for k in keys if k != "is_weights"])
     return "\n".join(lines) + "\n"
 
 
@@ -347,6 +352,90 @@ def fig3_label(name: str, positions: np.ndarray, success: bool) -> str:
     if len(positions) and not success and (positions == positions[0]).all():
         return f"{name} (never left the start, {len(positions) - 1} steps, failed)"
     return f"{name} ({len(positions) - 1} steps{'' if success else ', failed'})"
+
+
+def budget_curves(budgets: list[dict], rows: list[dict], keys: list[str]) -> dict:
+    """Greedy success against training budget per (variant, reward mode, sweep point): {group: (env steps,
+    mean, min, max over seeds)} from budget_evals.json's points, then the end of training (the final test)."""
+    by = defaultdict(lambda: defaultdict(list))
+    for r in budgets:
+        by[(r["variant"], r["reward_mode"], *sweep_point(r, keys))][r["budget"]].append(r["success_rate"])
+    if not by:
+        return {}
+    for r in rows:  # the final evaluation, at the mean env steps the group's agents took
+        g = (r["variant"], r["reward_mode"], *sweep_point(r, keys))
+        if g in by and "env_steps" in r and np.isfinite(r.get("success_rate", np.nan)):
+            by[g]["final"].append((r["env_steps"], r["success_rate"]))
+    out = {}
+    for g, points in by.items():
+        final = points.pop("final", [])
+        xs = sorted(points)
+        vals = [np.asarray(points[b]) for b in xs]
+        if final:
+            xs.append(float(np.mean([f[0] for f in final])))
+            vals.append(np.asarray([f[1] for f in final]))
+        out[g] = (
+            np.asarray(xs, np.float64),
+            np.array([v.mean() for v in vals]),
+            np.array([v.min() for v in vals]),
+            np.array([v.max() for v in vals]),
+        )
+    return out
+
+
+def budget_markdown(budgets: list[dict], keys: list[str]) -> list[str]:
+    """Mean ± std over seeds of greedy success (%) at each --eval-budgets point."""
+    if not budgets:
+        return []
+    points = sorted({r["budget"] for r in budgets})
+    by = defaultdict(lambda: defaultdict(list))
+    for r in budgets:
+        by[(r["variant"], r["reward_mode"], *sweep_point(r, keys))][r["budget"]].append(r["success_rate"])
+    lines = [
+        "",
+        "## Greedy success (%) at each training budget (agent env steps; mean ± std over seeds)",
+        "",
+        "| " + " | ".join(["Variant", "Reward", *keys, *map(str, points)]) + " |",
+        "|" + "---|" * (2 + len(keys) + len(points)),
+    ]
+    for (variant, mode, *point), per in sorted(by.items(), key=lambda kv: str(kv[0])):
+        cells = [VARIANT_NAMES.get(variant, variant), mode, *(str(v) for v in point)]
+        for b in points:
+            v = 100 * np.asarray(per.get(b, []), np.float64)
+            cells.append(
+                f"{v.mean():.1f} ± {v.std(ddof=1):.1f}"
+                if len(v) > 1
+                else (f"{v[0]:.1f}" if len(v) else "n/a")
+            )
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def budget_figure(run: dict, rows: list[dict], out: Path, plt) -> list[str]:
+    keys = sweep_keys(run["agents"])
+    curves = budget_curves(run.get("budgets") or [], rows, keys)
+    if not curves:
+        return []
+    modes = sorted({g[1] for g in curves})
+    fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 4.2), squeeze=False)
+    points = sorted({tuple(g[2:]) for g in curves}, key=str)
+    for (variant, mode, *point), (x, mu, lo, hi) in sorted(curves.items(), key=lambda kv: str(kv[0])):
+        ax = axes[0, modes.index(mode)]
+        j = points.index(tuple(point))
+        style = dict(STYLE.get(variant, {}), color=f"C{j % 10}") if keys else STYLE.get(variant, {})
+        label = VARIANT_NAMES.get(variant, variant) + (f" ({sweep_text(tuple(point), keys)})" if keys else "")
+        ax.plot(x, 100 * mu, marker="o", ms=3, label=label, **style)
+        ax.fill_between(x, 100 * lo, 100 * hi, color=style.get("color", "0.5"), alpha=0.12)
+    for c, mode in enumerate(modes):
+        axes[0, c].set_title(f"{mode} reward")
+        axes[0, c].set_xlabel("agent env steps (last point: end of training)")
+        axes[0, c].set_ylabel("greedy test success (%)")
+        axes[0, c].set_ylim(0, 100)
+        axes[0, c].legend(fontsize=7)
+    fig.suptitle("Greedy success vs training budget (mean; band = seed range)")
+    atomic_savefig(fig, out / "fig5_budget.png")
+    plt.close(fig)
+    return ["fig5_budget.png"]
 
 
 def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
@@ -481,6 +570,7 @@ def make_figures(run: dict, rows: list[dict], out: Path) -> list[str]:
     atomic_savefig(fig, out / "fig4_slopes.png")
     plt.close(fig)
     written_files.append("fig4_slopes.png")
+    written_files += budget_figure(run, rows, out, plt)
     return written_files
 
 
@@ -494,7 +584,11 @@ def make_report(run_dir: str | Path, figures: bool = True) -> dict:
     summary = summarize(rows, sweep_keys(run["agents"]))
     label_keys = list(dict.fromkeys(k for a in run["agents"] for k in a))
     summary["aggregate"] = aggregate_groups(rows, label_keys)
-    summary["claims"] = claims.check_claims(rows, summary["sweep"])
+    summary["budgets"] = run["budgets"]
+    exp = run["config"].get("experiment", run["config"].get("args", {}))
+    summary["claims"] = claims.check_claims(
+        *claims.claim_rows(rows, summary["sweep"], exp.get("is_weights") or "tier")
+    )
     summary["per_agent"] = rows
     atomic_write_json(run_dir / "aggregate.json", summary["aggregate"])
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=float))

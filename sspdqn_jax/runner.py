@@ -308,6 +308,17 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
                 desc=f"{len(labels)} agents",
                 dynamic_ncols=True,
             )
+        budgets = BudgetEvals(run_dir, config, labels, resume)
+
+        def evaluate_budgets(st):
+            """Greedy evaluation at each --eval-budgets point the agents have passed (every process joins)."""
+            steps = sharding.unpad(sharding.to_host(st.step), n_real) * config.n_envs
+            for budget in budgets.due(int(np.max(steps))):
+                ev = evaluate_agents(config, env, tr, st, mesh, n_real, make_evaluate, paths=False)
+                if main:
+                    episodes = sharding.unpad(sharding.to_host(st.episode), n_real)
+                    budgets.record(budget, ev, steps, episodes)
+
         t0 = last_ckpt = time.time()
         cut_short = False
         while n_chunks < max_chunks:
@@ -343,6 +354,7 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
             save_metrics(m)
             if log is not None:
                 log.write(m)
+            evaluate_budgets(state)
             bad, at = sharding.to_host((state.nonfinite, state.nonfinite_at))
             if bad[:n_real].any():
                 msgs = [
@@ -409,6 +421,38 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         return RunResult(run_dir, summary, summary["per_agent"], config, train_seconds, wrote=True)
 
 
+class BudgetEvals:
+    """budget_evals.json: one record per agent and --eval-budgets point (label, budget, the agent's env steps
+    and episodes then, its greedy test summary), rewritten atomically after each point. A resumed run keeps
+    the points already recorded and evaluates only the others."""
+
+    def __init__(self, run_dir: Path, config: ExperimentConfig, labels: list[dict], resume: bool):
+        import json
+
+        self.path, self.labels = run_dir / "budget_evals.json", labels
+        self.records = json.loads(self.path.read_text()) if resume and self.path.exists() else []
+        done = {r["budget"] for r in self.records}
+        self.pending = sorted(b for b in (config.eval_budgets or ()) if b not in done)
+
+    def due(self, steps: int) -> list[int]:
+        """The pending budgets that `steps` env steps have reached (taken off the pending list)."""
+        due = [b for b in self.pending if steps >= b]
+        self.pending = self.pending[len(due) :]
+        return due
+
+    def record(self, budget: int, ev: dict, steps, episodes) -> None:
+        from sspdqn_jax.evaluate import summarize_eval
+
+        for i, label in enumerate(self.labels):
+            summary = summarize_eval(
+                {k: ev[k][i] for k in ("success", "collision", "length", "optimal_steps")}
+            )
+            self.records.append(
+                dict(label, budget=budget, env_steps=int(steps[i]), episodes=int(episodes[i]), **summary)
+            )
+        io.atomic_write_json(self.path, self.records)
+
+
 def _describe(label: dict) -> str:
     return ", ".join(
         f"{k} {v}" if k == "seed" else (str(v) if k in ("variant", "reward_mode") else f"{k}={v}")
@@ -441,7 +485,7 @@ def build_agents(config: ExperimentConfig, labels: list[dict]):
         env_key = (lab["reward_mode"], *(values[a] for a in experiment.ENV_AXES))
         if env_key not in env_params:
             env_params[env_key] = params_for(lab["reward_mode"], values)
-        rp = experiment.preset_params(lab["variant"], config.is_weights)
+        rp = experiment.preset_params(lab["variant"], values["is_weights"])
         hps.append(
             trainer.make_hparams(rp, env_params[env_key], values["lr"], values["gamma"], loss=values["loss"])
         )
@@ -493,9 +537,10 @@ def make_env(config: ExperimentConfig):
     return env, params_for
 
 
-def evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate) -> dict:
+def evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate, paths: bool = True) -> dict:
     """Greedy evaluation on the same test episodes for every agent (paired comparison), sharded like training
-    (padded agents included, dropped from the gathered results); on the grid also Figure 3's paths."""
+    (padded agents included, dropped from the gathered results); on the grid (with `paths`) also Figure 3's
+    paths."""
     import jax
 
     from sspdqn_jax import sharding
@@ -504,7 +549,7 @@ def evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate) -> dict
     mesh_key = sharding.replicate(eval_key(config), mesh)
     ev = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(state.params, state.env_params, mesh_key)
     ev = sharding.unpad(sharding.to_host(ev), n_real)
-    if config.env == "grid":
+    if paths and config.env == "grid":
         # Figure 3: every agent's path on test map 0 (the same map for all agents of a seed).
         ev1 = make_evaluate(env, tr.network, n_episodes=1, max_steps=config.max_steps, record_path=True)
         p = jax.jit(jax.vmap(ev1, in_axes=(0, 0, None)))(state.params, state.env_params, mesh_key)

@@ -104,3 +104,17 @@ def test_cli_on_a_recorded_run(tmp_path):
     assert data["runs"] == [run] and data["claims"]
     assert {r["verdict"] for r in data["claims"]} <= {"holds", "does not hold", "cannot tell"}
     assert "## The paper's claims" in (tmp_path / "claims.md").read_text()
+
+
+def test_an_is_weights_sweep_is_read_as_ss_per_with_global_is_beside_the_paper_schemes():
+    rows = rows_with(dict(zip(ORDER, (0.9, 0.8, 0.7, 0.6), strict=True)), is_weights="tier")
+    rows += rows_with(dict(zip(ORDER, (0.2, 0.8, 0.7, 0.6), strict=True)), is_weights="global")
+    kept, keys = claims.claim_rows(rows, ["is_weights"])
+    assert keys == []
+    assert sorted({r["variant"] for r in kept}) == sorted([*ORDER, claims.GLOBAL_IS])
+    assert len(kept) == len(rows) // 2 + 20  # dqn, per and ss at global IS are dropped, not pooled twice
+    recs = [r for r in claims.check_claims(kept, keys) if r["claim"] == "success ordering"]
+    assert {(r["full_method"], r["verdict"]) for r in recs} == {
+        ("ss_per", "holds"),
+        (claims.GLOBAL_IS, "does not hold"),
+    }

@@ -19,7 +19,9 @@ TINY = dict(
 
 
 def test_tiny_sweep_from_python(tmp_path):
-    result = experiment.run(ExperimentConfig(**TINY, out=str(tmp_path), run_name="py"))
+    result = experiment.run(
+        ExperimentConfig(**TINY, out=str(tmp_path), run_name="py", eval_budgets=(100, 50))
+    )
     assert result.run_dir == tmp_path / "py" and result.wrote and result.train_seconds > 0
     labels = json.loads((result.run_dir / "agents.json").read_text())
     assert [(a["lr"], a["variant"]) for a in labels] == [
@@ -33,6 +35,15 @@ def test_tiny_sweep_from_python(tmp_path):
     assert {(w["lr"], w["baseline"]) for w in result.summary["welch"]} == {(1e-3, "dqn"), (3e-4, "dqn")}
     m = np.load(result.run_dir / "metrics.npz")
     assert m["written"].all() and m["ret"].shape == (4, 20)
+    # Budget evaluations: every agent at each budget, once its env steps passed it (a chunk boundary).
+    budgets = json.loads((result.run_dir / "budget_evals.json").read_text())
+    assert [(r["budget"], r["variant"], r["lr"]) for r in budgets] == [
+        (b, a["variant"], a["lr"]) for b in (50, 100) for a in labels
+    ]
+    assert all(
+        r["budget"] <= r["env_steps"] < r["budget"] + 25 and 0 <= r["success_rate"] <= 1 for r in budgets
+    )
+    assert "at each training budget" in (result.run_dir / "table.md").read_text()
     assert result.config.devices == 1 and result.config.run_name == "py"
     assert experiment.load_config(result.run_dir) == result.config
     again, _, _ = cli.parse(["--config", str(result.run_dir / "config.json")])  # a run's config runs again
@@ -125,3 +136,21 @@ def test_bad_config_names_the_flag(kwargs, flag):
     with pytest.raises(ConfigError, match=flag) as e:
         ExperimentConfig(**kwargs)
     assert isinstance(e.value, ValueError) and "\n" not in str(e.value)
+
+
+def test_budget_evals_record_each_point_once_and_a_resume_keeps_them(tmp_path):
+    from sspdqn_jax.runner import BudgetEvals
+
+    config = ExperimentConfig(**TINY, eval_budgets=(100, 50, 200))
+    labels = [{"variant": "dqn", "seed": 0}, {"variant": "ss_per", "seed": 0}]
+    b = BudgetEvals(tmp_path, config, labels, resume=False)
+    assert b.due(40) == [] and b.due(120) == [50, 100] and b.due(150) == []
+    ev = {k: np.ones((2, 4), bool) for k in ("success", "collision")}
+    ev |= {"length": np.full((2, 4), 5.0), "optimal_steps": np.full((2, 4), 4.0)}
+    b.record(50, ev, np.array([120, 120]), np.array([3, 4]))
+    again = BudgetEvals(tmp_path, config, labels, resume=True)
+    assert again.pending == [100, 200] and len(again.records) == 2
+    assert again.records[1] == {"variant": "ss_per", "seed": 0, "budget": 50, "env_steps": 120, "episodes": 4,
+                                "success_rate": 1.0, "collision_rate": 1.0, "path_length": 5.0,
+                                "path_ratio": 1.25, "spl": 0.8}  # fmt: skip
+    assert BudgetEvals(tmp_path, config, labels, resume=False).pending == [50, 100, 200]

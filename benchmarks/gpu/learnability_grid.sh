@@ -56,16 +56,12 @@ fi
 
 if [[ $STAGES == *factorial* ]]; then
   log "factorial (8x8 small protocol, 20 seeds)"
-  # the paper's four schemes x {sparse, shaped} with eq. (5) IS weights, then SS-PER-DQN with global IS
-  (
-    export XLA_PYTHON_CLIENT_PREALLOCATE=false
-    timeout $((left - 60)) python train.py --preset small --variants dqn,per,ss,ss_per --reward-modes sparse,shaped \
-      --seeds 20 --eval-episodes 200 --out "$R" --run-name grid8-small-factorial --no-progress \
-      --no-compile-cache >"$R/fact1.log" 2>&1
-    timeout $((${COMMAND_SECONDS:-570} - 60 - SECONDS)) python train.py --preset small --variants ss_per --is-weights global \
-      --reward-modes sparse,shaped --seeds 20 --eval-episodes 200 --out "$R" \
-      --run-name grid8-small-factorial-ss_per-global-is --no-progress --no-compile-cache >"$R/fact2.log" 2>&1
-  ) &
+  # the paper's four schemes x {sparse, shaped} x IS weights {eq. (5), global} x 20 seeds in one program
+  # (dqn and ss ignore the IS axis), with greedy evaluations along the way for success-vs-budget curves
+  XLA_PYTHON_CLIENT_PREALLOCATE=false timeout $((left - 60)) python train.py --preset small \
+    --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --is-weights tier,global --seeds 20 \
+    --eval-episodes 200 --eval-budgets 5000,10000,20000,40000 --out "$R" --run-name grid8-small-factorial \
+    --no-progress --no-compile-cache >"$R/fact.log" 2>&1 &
   pids+=($!)
 fi
 
