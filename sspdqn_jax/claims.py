@@ -2,8 +2,9 @@
 
     python -m sspdqn_jax.claims results/RUN [results/RUN ...] [--out DIR]
 
-Each claim is an ordering of the four schemes on one per-agent metric (Table 3 and Section 3.4). It is tested
-pair by pair along the claimed order (SS-PER > SS, SS > PER, PER > DQN for success), with Welch's two-tailed
+Each claim is an ordering of the four schemes on one per-agent metric (Table 3 and Section 3.4), or the
+headline claim that SS-PER-DQN beats each baseline. It is tested pair by pair along the claimed order
+(SS-PER > SS, SS > PER, PER > DQN for success; SS-PER against each baseline for the headline), with Welch's two-tailed
 t-test over seeds (the paper's test) at `alpha`, each side's interquartile mean and its bootstrap confidence
 interval beside it. A pair is "as claimed" when the difference of means has the claimed sign and p < alpha,
 "reversed" when it has the other sign and p < alpha, "n.s." otherwise. A claim **holds** when every pair is as
@@ -40,9 +41,13 @@ class Claim(NamedTuple):
     higher_is_better: bool
     order: tuple  # best first, as the paper claims it
     paper: str  # the paper's figures, for the reader
+    against_first: bool = False  # pairs: the first scheme against each other one (else adjacent pairs)
 
 
 CLAIMS = (
+    Claim("SS-PER-DQN beats every baseline (success)", "success_rate", True, ("ss_per", "ss", "per", "dqn"),
+          "Abstract, Table 3: 94.5% vs 88.0 / 82.5 / 71.0% (Gazebo 89.0% vs 82.0 / 75.0 / 63.5%)",
+          against_first=True),
     Claim("success ordering", "success_rate", True, ("ss_per", "ss", "per", "dqn"),
           "Table 3 (Grid World): 94.5 > 88.0 > 82.5 > 71.0 %; Gazebo 89.0 > 82.0 > 75.0 > 63.5 %"),
     Claim("convergence ordering", "convergence_episode", False, ("ss_per", "ss", "per", "dqn"),
@@ -123,12 +128,17 @@ def check_claims(rows: list[dict], sweep_keys=(), alpha: float = 0.05) -> list[d
                         continue
                     vals = [claim_values(groups[k], claim.metric) for k in keys]
                     pairs = []
-                    for i in range(len(keys) - 1):
+                    steps = (
+                        [(0, j) for j in range(1, len(keys))]
+                        if claim.against_first
+                        else [(i, i + 1) for i in range(len(keys) - 1)]
+                    )
+                    for i, j in steps:
                         pairs.append(
                             dict(
                                 better=names[i],
-                                worse=names[i + 1],
-                                **compare_pair(vals[i], vals[i + 1], claim.higher_is_better, alpha),
+                                worse=names[j],
+                                **compare_pair(vals[i], vals[j], claim.higher_is_better, alpha),
                             )
                         )
                     out.append(

@@ -30,6 +30,7 @@ def rows_with(success_by_variant, reward="shaped", seeds=20, noise=0.01, seed=0,
 
 
 def verdicts(records, claim="success ordering", comparison="shaped"):
+    """The verdicts of one claim and comparison."""
     return [r["verdict"] for r in records if r["claim"] == claim and r["comparison"] == comparison]
 
 
@@ -118,3 +119,12 @@ def test_an_is_weights_sweep_is_read_as_ss_per_with_global_is_beside_the_paper_s
         ("ss_per", "holds"),
         (claims.GLOBAL_IS, "does not hold"),
     }
+
+
+def test_the_headline_claim_pits_ss_per_against_each_baseline_only():
+    recs = claims.check_claims(rows_with(dict(zip(ORDER, (0.9, 0.5, 0.6, 0.7), strict=True))))
+    (head,) = [r for r in recs if r["claim"].startswith("SS-PER-DQN beats")]
+    assert [(p["better"], p["worse"], p["outcome"]) for p in head["pairs"]] == [
+        ("ss_per", "ss", "as claimed"), ("ss_per", "per", "as claimed"), ("ss_per", "dqn", "as claimed")
+    ]  # fmt: skip
+    assert head["verdict"] == "holds" and verdicts(recs) == ["does not hold"]  # the full ordering is reversed
