@@ -159,6 +159,10 @@ def check_claims(rows: list[dict], sweep_keys=(), alpha: float = 0.05) -> list[d
     return out
 
 
+def _num(x: float) -> str:
+    return f"{x:.0f}" if abs(x) >= 100 else f"{x:.3g}"
+
+
 def claims_markdown(records: list[dict], sweep_keys=()) -> list[str]:
     if not records:
         return []
@@ -177,8 +181,8 @@ def claims_markdown(records: list[dict], sweep_keys=()) -> list[str]:
     for r in records:
         scale = 100.0 if r["metric"] == "success_rate" else 1.0
         schemes = "; ".join(
-            f"{n} {s['iqm'] * scale:.3g}"
-            + (f" [{s['ci'][0] * scale:.3g}, {s['ci'][1] * scale:.3g}]" if s["ci"] else "")
+            f"{n} {_num(s['iqm'] * scale)}"
+            + (f" [{_num(s['ci'][0] * scale)}, {_num(s['ci'][1] * scale)}]" if s["ci"] else "")
             + f" (n={s['n']})"
             if s["iqm"] is not None
             else f"{n} n/a"
