@@ -85,6 +85,25 @@ PRESETS: dict[str, dict[str, Any]] = {
         chunk_steps=250,
         eval_episodes=100,
     ),
+    # The largest, densest grid where agents were measured past 50% greedy success on a CPU budget (results/
+    # README.md, the learnability map): 10x10 at the paper's density 0.2, egocentric, 4 envs per agent, 4,000
+    # episodes; DQN 68% and SS-PER-DQN 57% (3 seeds, still rising), evaluated along the way. Not the paper's
+    # protocol; the 20x20 protocol reaching the paper's 94.5% is not found.
+    "dense10": dict(
+        variants=("dqn", "ss_per"),
+        reward_modes=("shaped",),
+        seeds=3,
+        episodes=4000,
+        max_steps=100,
+        grid_size=10,
+        density=(0.2,),
+        egocentric=(True,),
+        n_envs=4,
+        learning_starts=500,
+        chunk_steps=250,
+        eval_episodes=100,
+        eval_budgets=(16000, 32000, 64000, 128000),
+    ),
     # Table 3's protocol: 4 variants x both reward modes x 5 seeds x 1,000 episodes x <= 500 steps, 20x20 grid
     # at density 0.2, 200 test episodes.
     "paper": dict(
