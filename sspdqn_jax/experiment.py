@@ -69,7 +69,7 @@ DEFAULTS: dict[str, Any] = dict(
 PRESETS: dict[str, dict[str, Any]] = {
     # A CPU-sized default where agents learn (results/README.md, "the small default"): 8x8 random maps at
     # density 0.1, the egocentric observation, 4 envs per agent, both agents shaped; DQN and SS-PER-DQN end
-    # near 74% and 65% greedy success on held-out maps after about 1.5 minutes of training on 2 CPU cores.
+    # at 61.5% and 69.5% greedy success on held-out maps after about 1.5 minutes of training on 2 CPU cores.
     # Not the paper's protocol (see "paper").
     "small": dict(
         variants=("dqn", "ss_per"),

@@ -205,4 +205,27 @@ def provenance(command: list[str]) -> dict:
         python=sys.version.split()[0],
         versions=installed_versions(),
         xla_flags=os.environ.get("XLA_FLAGS", ""),
+        host_cpu=host_cpu(),
     )
+
+
+def host_cpu() -> str:
+    """The host CPU's model name and vector extensions: XLA's CPU code is compiled for the host's instruction
+    set, so the same seed can give other numbers on another CPU model (same numbers on the same one)."""
+    model, flags = "", set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name" and not model:
+                    model = value.strip()
+                elif key.strip() == "flags" and not flags:
+                    flags = set(value.split())
+                if model and flags:
+                    break
+    except OSError:
+        import platform
+
+        return platform.processor() or platform.machine()
+    vector = sorted(f for f in flags if f.startswith(("avx512", "avx2", "fma", "amx")))
+    return f"{model} ({' '.join(vector)})" if vector else model

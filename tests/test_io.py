@@ -117,6 +117,7 @@ def test_provenance_records_versions_flags_and_backend(monkeypatch):
     assert "mujoco" in v or "mujoco-core" in v, "the installed mujoco distribution"
     assert p["date"].endswith("+00:00")
     assert p["git_commit"] == "unknown" or len(p["git_commit"]) == 40
+    assert isinstance(p["host_cpu"], str) and p["host_cpu"]  # XLA's CPU code depends on the host's ISA
     json.dumps(p)  # plain JSON
 
 

@@ -65,14 +65,17 @@ REFERENCE = pathlib.Path(__file__).with_name("data") / "replay_reference_5b5d6fb
 @pytest.mark.slow
 def test_same_numbers_as_the_xla_path_before():
     # tests/replay_reference.py, run at commit 5b5d6fb with replay_impl="stratified_xla" on a 2-core x86 CPU
-    # (how: that script's docstring). The default path now is that path; XLA:CPU may round a reduction
-    # differently on another machine or jaxlib, hence the tolerance on floats; counts and tiers are exact.
+    # (how: that script's docstring). The default path now is that path; XLA:CPU compiles for the host's
+    # instruction set and may round a reduction differently on another CPU model or jaxlib, hence the
+    # tolerance on floats (an AVX-512 AMD EPYC differs by up to 1.8e-4 in a mean loss and 3.4e-4 in a tier's
+    # mean TD error after 21 episodes; a change to the algorithm moves them by far more); returns, counts and
+    # tiers are exact there.
     want = json.loads(REFERENCE.read_text())
     got = replay_reference.run()
     for field in ("n_updates", "episodes", "tier_count"):
         assert got[field] == want[field], field
     for field in ("returns", "mean_loss"):
         for g, w in zip(got[field], want[field], strict=True):
-            np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-5, err_msg=field)
+            np.testing.assert_allclose(g, w, rtol=1e-3, atol=1e-5, err_msg=field)
     for field in ("params_sum", "max_priority", "tier_mean_td"):
-        np.testing.assert_allclose(got[field], want[field], rtol=1e-4, err_msg=field)
+        np.testing.assert_allclose(got[field], want[field], rtol=1e-3, err_msg=field)
