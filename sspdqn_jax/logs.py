@@ -47,10 +47,11 @@ CSV_METRIC_COLUMNS = (
     "beta",
     *(f"tier_size_{t}" for t in TIERS),
     *(f"rho_{t}" for t in TIERS),
-    "loss",
+    "mean_loss",
 )
-"""The CSV's columns after the label keys; `episode` counts from 0, `loss` is the episode's mean training
-loss (nan before learning starts), `success`/`collision` are 0/1."""
+"""The CSV's columns after the label keys; `episode` counts from 0, `mean_loss` is the episode's mean training
+loss (nan before learning starts; named as in metrics.npz, and not `loss`, the loss sweep axis's label key),
+`success`/`collision` are 0/1."""
 
 CSV_NAME = "episodes.csv"
 TB_DIR = "tb"
@@ -67,7 +68,7 @@ _FIELDS = (
     ("beta", "beta", None, "episode/beta"),
     *((f"tier_size_{t}", "tier_sizes", i, f"replay/tier_size_{t}") for i, t in enumerate(TIERS)),
     *((f"rho_{t}", "rho", i, f"replay/rho_{t}") for i, t in enumerate(TIERS)),
-    ("loss", "mean_loss", None, "episode/loss"),
+    ("mean_loss", "mean_loss", None, "episode/loss"),
 )
 _BY_EPISODE = (("return", "by_episode/return"), ("success", "by_episode/success"))
 

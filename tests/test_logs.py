@@ -74,7 +74,7 @@ def test_csv_long_format_one_row_per_agent_episode(tmp_path):
         for i, t in enumerate(logs.TIERS):
             assert int(r[f"tier_size_{t}"]) == m["tier_sizes"][a, e, i]
             assert np.float32(r[f"rho_{t}"]) == m["rho"][a, e, i]
-        loss = float(r["loss"])
+        loss = float(r["mean_loss"])
         assert np.isnan(loss) if e == 0 else np.float32(loss) == m["mean_loss"][a, e]
 
 
@@ -85,7 +85,7 @@ def test_csv_loads_in_pandas(tmp_path):
         log.write(upto(m, [6, 6, 6]))
     df = pd.read_csv(tmp_path / "episodes.csv")
     assert len(df) == 18 and df.groupby("agent").size().tolist() == [6, 6, 6]
-    assert df["loss"].isna().sum() == 3 and df["success"].dtype.kind == "i"
+    assert df["mean_loss"].isna().sum() == 3 and df["success"].dtype.kind == "i"
 
 
 def test_tensorboard_scalars_read_back(tmp_path):
@@ -192,3 +192,13 @@ def test_masked_crc_matches_tensorboardx():
 
     for data in (b"", b"a", bytes(range(256)) * 3):
         assert logs.masked_crc32c(data) == masked_crc32c(data)
+
+
+def test_every_sweep_axis_can_be_a_label_column(tmp_path):
+    from sspdqn_jax.experiment import SWEEP_AXES
+
+    assert not set(SWEEP_AXES) & set(logs.CSV_METRIC_COLUMNS)
+    labels = [dict(lab, loss=name) for lab, name in zip(LABELS, ("squared", "huber", "squared"), strict=True)]
+    with EpisodeLog(tmp_path, labels, tensorboard=False) as log:
+        log.write(upto(fake_metrics(), [1, 1, 1]))
+    assert [r["loss"] for r in read_csv(tmp_path / "episodes.csv")] == ["squared", "huber", "squared"]
