@@ -22,6 +22,7 @@ is no claim of the paper).
 """
 
 import argparse
+import itertools
 from collections import defaultdict
 from pathlib import Path
 from typing import NamedTuple
@@ -118,44 +119,42 @@ def check_claims(rows: list[dict], sweep_keys=(), alpha: float = 0.05) -> list[d
     points = sorted({k[2:] for k in groups}, key=str)
     fulls = ["ss_per"] + ([GLOBAL_IS] if any(k[0] == GLOBAL_IS for k in groups) else [])
     out = []
-    for claim in CLAIMS:
-        for cmp_name, rewards in COMPARISONS.items():
-            for full in fulls:
-                for point in points:
-                    names = [full if v == "ss_per" else v for v in claim.order]
-                    keys = [(n, rewards[v], *point) for n, v in zip(names, claim.order, strict=True)]
-                    if not all(k in groups for k in keys):
-                        continue
-                    vals = [claim_values(groups[k], claim.metric) for k in keys]
-                    pairs = []
-                    steps = (
-                        [(0, j) for j in range(1, len(keys))]
-                        if claim.against_first
-                        else [(i, i + 1) for i in range(len(keys) - 1)]
-                    )
-                    for i, j in steps:
-                        pairs.append(
-                            dict(
-                                better=names[i],
-                                worse=names[j],
-                                **compare_pair(vals[i], vals[j], claim.higher_is_better, alpha),
-                            )
-                        )
-                    out.append(
-                        dict(
-                            claim=claim.name,
-                            metric=claim.metric,
-                            higher_is_better=claim.higher_is_better,
-                            paper=claim.paper,
-                            comparison=cmp_name,
-                            full_method=full,
-                            **dict(zip(sweep_keys, point, strict=True)),
-                            verdict=verdict([p["outcome"] for p in pairs]),
-                            schemes={n: _side(v) for n, v in zip(names, vals, strict=True)},
-                            pairs=pairs,
-                            alpha=alpha,
-                        )
-                    )
+    for claim, (cmp_name, rewards), full, point in itertools.product(
+        CLAIMS, COMPARISONS.items(), fulls, points
+    ):
+        names = [full if v == "ss_per" else v for v in claim.order]
+        keys = [(n, rewards[v], *point) for n, v in zip(names, claim.order, strict=True)]
+        if not all(k in groups for k in keys):
+            continue
+        vals = [claim_values(groups[k], claim.metric) for k in keys]
+        steps = (
+            [(0, j) for j in range(1, len(keys))]
+            if claim.against_first
+            else [(i, i + 1) for i in range(len(keys) - 1)]
+        )
+        pairs = [
+            dict(
+                better=names[i],
+                worse=names[j],
+                **compare_pair(vals[i], vals[j], claim.higher_is_better, alpha),
+            )
+            for i, j in steps
+        ]
+        out.append(
+            dict(
+                claim=claim.name,
+                metric=claim.metric,
+                higher_is_better=claim.higher_is_better,
+                paper=claim.paper,
+                comparison=cmp_name,
+                full_method=full,
+                **dict(zip(sweep_keys, point, strict=True)),
+                verdict=verdict([p["outcome"] for p in pairs]),
+                schemes={n: _side(v) for n, v in zip(names, vals, strict=True)},
+                pairs=pairs,
+                alpha=alpha,
+            )
+        )
     return out
 
 

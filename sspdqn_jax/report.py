@@ -354,12 +354,19 @@ def fig3_label(name: str, positions: np.ndarray, success: bool) -> str:
     return f"{name} ({len(positions) - 1} steps{'' if success else ', failed'})"
 
 
-def budget_curves(budgets: list[dict], rows: list[dict], keys: list[str]) -> dict:
-    """Greedy success against training budget per (variant, reward mode, sweep point): {group: (env steps,
-    mean, min, max over seeds)} from budget_evals.json's points, then the end of training (the final test)."""
+def success_by_budget(budgets: list[dict], keys: list[str]) -> dict:
+    """budget_evals.json's greedy success per (variant, reward mode, sweep point), then per budget: a list over
+    seeds."""
     by = defaultdict(lambda: defaultdict(list))
     for r in budgets:
         by[(r["variant"], r["reward_mode"], *sweep_point(r, keys))][r["budget"]].append(r["success_rate"])
+    return by
+
+
+def budget_curves(budgets: list[dict], rows: list[dict], keys: list[str]) -> dict:
+    """Greedy success against training budget per (variant, reward mode, sweep point): {group: (env steps,
+    mean, min, max over seeds)} from budget_evals.json's points, then the end of training (the final test)."""
+    by = success_by_budget(budgets, keys)
     if not by:
         return {}
     for r in rows:  # the final evaluation, at the mean env steps the group's agents took
@@ -388,9 +395,7 @@ def budget_markdown(budgets: list[dict], keys: list[str]) -> list[str]:
     if not budgets:
         return []
     points = sorted({r["budget"] for r in budgets})
-    by = defaultdict(lambda: defaultdict(list))
-    for r in budgets:
-        by[(r["variant"], r["reward_mode"], *sweep_point(r, keys))][r["budget"]].append(r["success_rate"])
+    by = success_by_budget(budgets, keys)
     lines = [
         "",
         "## Greedy success (%) at each training budget (agent env steps; mean ± std over seeds)",

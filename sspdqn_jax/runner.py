@@ -308,13 +308,16 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
                 desc=f"{len(labels)} agents",
                 dynamic_ncols=True,
             )
+        evaluator = greedy_evaluator(config, env, tr, make_evaluate)
         budgets = BudgetEvals(run_dir, config, labels, resume)
 
         def evaluate_budgets(st):
             """Greedy evaluation at each --eval-budgets point the agents have passed (every process joins)."""
+            if not budgets.pending:
+                return  # no host sync per chunk when there is nothing left to evaluate
             steps = sharding.unpad(sharding.to_host(st.step), n_real) * config.n_envs
             for budget in budgets.due(int(np.max(steps))):
-                ev = evaluate_agents(config, env, tr, st, mesh, n_real, make_evaluate, paths=False)
+                ev = evaluate_agents(config, env, tr, st, mesh, n_real, make_evaluate, evaluator, paths=False)
                 if main:
                     episodes = sharding.unpad(sharding.to_host(st.episode), n_real)
                     budgets.record(budget, ev, steps, episodes)
@@ -378,7 +381,7 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
             ckpts.save(n_chunks, state, dict(n_chunks=n_chunks, train_seconds=train_seconds))
         n_updates = sharding.unpad(sharding.to_host(state.n_updates), n_real)
 
-        ev = evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate)
+        ev = evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate, evaluator)
         params, env_params0 = sharding.to_host(
             (state.params, jax.tree.map(lambda x: x[:1], state.env_params))
         )
@@ -537,17 +540,27 @@ def make_env(config: ExperimentConfig):
     return env, params_for
 
 
-def evaluate_agents(config, env, tr, state, mesh, n_real, make_evaluate, paths: bool = True) -> dict:
-    """Greedy evaluation on the same test episodes for every agent (paired comparison), sharded like training
-    (padded agents included, dropped from the gathered results); on the grid (with `paths`) also Figure 3's
-    paths."""
+def greedy_evaluator(config, env, tr, make_evaluate):
+    """The jitted, agent-vmapped greedy test of `config.eval_episodes` episodes: (params, env params, key) ->
+    per-episode results. Built once per run, so the budget evaluations and the final one share its compile."""
+    import jax
+
+    evaluate = make_evaluate(env, tr.network, n_episodes=config.eval_episodes, max_steps=config.max_steps)
+    return jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))
+
+
+def evaluate_agents(
+    config, env, tr, state, mesh, n_real, make_evaluate, evaluator, paths: bool = True
+) -> dict:
+    """Greedy evaluation (`evaluator`, from `greedy_evaluator`) on the same test episodes for every agent
+    (paired comparison), sharded like training (padded agents included, dropped from the gathered results); on
+    the grid (with `paths`) also Figure 3's paths."""
     import jax
 
     from sspdqn_jax import sharding
 
-    evaluate = make_evaluate(env, tr.network, n_episodes=config.eval_episodes, max_steps=config.max_steps)
     mesh_key = sharding.replicate(eval_key(config), mesh)
-    ev = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(state.params, state.env_params, mesh_key)
+    ev = evaluator(state.params, state.env_params, mesh_key)
     ev = sharding.unpad(sharding.to_host(ev), n_real)
     if paths and config.env == "grid":
         # Figure 3: every agent's path on test map 0 (the same map for all agents of a seed).

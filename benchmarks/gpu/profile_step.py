@@ -29,15 +29,22 @@ import jax  # noqa: E402
 from bench_train import VARIANTS, compiled_chunk, make_env, timed  # noqa: E402
 
 
+def track_names(trace: dict) -> dict:
+    """{pid: process name} from the trace's process_name metadata."""
+    return {
+        e["pid"]: str(e.get("args", {}).get("name", ""))
+        for e in trace.get("traceEvents", [])
+        if e.get("ph") == "M" and e.get("name") == "process_name"
+    }
+
+
 def device_tracks(trace: dict) -> set:
-    """pids of the trace's device (GPU/TPU) processes, by their process_name metadata."""
-    pids = set()
-    for e in trace.get("traceEvents", []):
-        if e.get("ph") == "M" and e.get("name") == "process_name":
-            name = str(e.get("args", {}).get("name", ""))
-            if re.search(r"/device:(GPU|TPU)", name) or name.startswith(("GPU", "TPU")):
-                pids.add(e["pid"])
-    return pids
+    """pids of the trace's device (GPU/TPU) processes, by their process names."""
+    return {
+        pid
+        for pid, name in track_names(trace).items()
+        if re.search(r"/device:(GPU|TPU)", name) or name.startswith(("GPU", "TPU"))
+    }
 
 
 def kernel_group(name: str) -> str:
@@ -65,15 +72,8 @@ def summarize_trace(trace: dict, steps: int, top: int = 25) -> dict:
         groups.setdefault(kernel_group(str(e.get("name", "?"))), []).append(float(e["dur"]))
     total = sum(sum(v) for v in groups.values()) or 1.0
     rows = sorted(groups.items(), key=lambda kv: -sum(kv[1]))[:top]
-    names = sorted(
-        {
-            str(e.get("args", {}).get("name", ""))
-            for e in trace.get("traceEvents", [])
-            if e.get("ph") == "M" and e.get("name") == "process_name"
-        }
-    )
     return dict(
-        track_names=names[:40],  # to check which tracks counted as the device's
+        track_names=sorted(set(track_names(trace).values()))[:40],  # which tracks counted as the device's
         device_tracks=len(pids),
         kernels=len(events),
         kernels_per_step=len(events) / steps,
