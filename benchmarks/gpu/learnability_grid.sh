@@ -1,28 +1,42 @@
 #!/usr/bin/env bash
-# One GPU command (under 10 minutes): the train step's profile and throughput, then the 20x20 Grid World
-# learnability programs and the 8x8 20-seed factorial side by side on the one GPU, each cut by its own time
-# limit so that everything is written before the command's limit. Results: $OUT/grid.tgz (run folders) and
-# $OUT/grid.log. From the repo root on the GPU machine, after the device install line:
+# One GPU command (under 10 minutes), in stages picked by STAGES (default "factorial bench maps"), in this order:
+#   factorial  the 8x8 20-seed factorial (small preset, alone on the GPU, cut by --time-limit);
+#   bench      the train step's profile and throughput at 500 agents (alone: its timings are the figures);
+#   maps       the 20x20 Grid World learnability programs side by side, each cut by its own time limit so that
+#              everything is written before the command's limit (programs share the GPU with
+#              XLA_PYTHON_CLIENT_PREALLOCATE=false, so their wall times are not throughput figures).
+# Results: $OUT/grid.tgz (run folders under $RUNS, default /tmp/runs) and $OUT/grid.log. From the repo root on
+# the GPU machine, after the device install line:
 #   SWEEP_GIT_COMMIT=<commit> bash benchmarks/gpu/learnability_grid.sh
-# STAGES picks stages (default "bench maps factorial"; bench runs first and alone, its timings are the figures). Map programs share the GPU (XLA_PYTHON_CLIENT_PREALLOCATE=false), so
-# their wall times are not throughput figures; the bench stage runs alone.
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH="${PYTHONPATH:-}:$PWD"
 OUT=${OUT:-/tmp/out}
-STAGES=${STAGES:-"bench maps factorial"}
+STAGES=${STAGES:-"factorial bench maps"}
 MAP_SECONDS=${MAP_SECONDS:-240}
-R=/tmp/runs
+FACTORIAL_SECONDS=${FACTORIAL_SECONDS:-240}
+R=${RUNS:-/tmp/runs}
 mkdir -p "$R" "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/grid.log"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$OUT/grid.log" 2>&1
 SW=benchmarks/learnability/sweep.py
 
+if [[ $STAGES == *factorial* ]]; then
+  log "factorial (8x8 small protocol, 20 seeds, alone)"
+  # the paper's four schemes x {sparse, shaped} x IS weights {eq. (5), global} x 20 seeds in one program
+  # (dqn and ss ignore the IS axis), with greedy evaluations along the way for success-vs-budget curves
+  timeout $((FACTORIAL_SECONDS + 120)) python train.py --preset small \
+    --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --is-weights tier,global --seeds 20 \
+    --eval-episodes 200 --eval-budgets 5000,10000,20000,40000 --out "$R" --run-name grid8-small-factorial \
+    --time-limit "$FACTORIAL_SECONDS" --no-progress --no-compile-cache >"$R/fact.log" 2>&1 || log "factorial rc=$?"
+  tail -5 "$R/fact.log" >>"$OUT/grid.log"
+fi
+
 if [[ $STAGES == *bench* ]]; then
   log "profile"
-  timeout 150 python benchmarks/gpu/profile_step.py --agents 200 --n-envs 1,8 --steps 50 --repeats 3 \
+  timeout 110 python benchmarks/gpu/profile_step.py --agents 200 --n-envs 1,8 --steps 30 --repeats 2 \
     --out "$R/bench" >"$R/profile.log" 2>&1 || log "profile rc=$?"
   log "bench_train"
-  timeout 200 python benchmarks/bench_train.py --agents 500 --n-envs 1,8 --steps 200 --repeats 3 \
+  timeout 170 python benchmarks/bench_train.py --agents 500 --n-envs 1,8 --steps 200 --repeats 2 \
     --ratio-agents 20 --buffer stratified,pallas --out "$R/bench" >"$R/bench.log" 2>&1 || log "bench rc=$?"
   tail -40 "$R/bench/bench_train.md" "$R/bench/profile_step.md" >>"$OUT/grid.log" 2>&1
 fi
@@ -54,16 +68,6 @@ if [[ $STAGES == *maps* ]]; then
   pids+=($!)
 fi
 
-if [[ $STAGES == *factorial* ]]; then
-  log "factorial (8x8 small protocol, 20 seeds)"
-  # the paper's four schemes x {sparse, shaped} x IS weights {eq. (5), global} x 20 seeds in one program
-  # (dqn and ss ignore the IS axis), with greedy evaluations along the way for success-vs-budget curves
-  XLA_PYTHON_CLIENT_PREALLOCATE=false timeout $((left - 60)) python train.py --preset small \
-    --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --is-weights tier,global --seeds 20 \
-    --eval-episodes 200 --eval-budgets 5000,10000,20000,40000 --out "$R" --run-name grid8-small-factorial \
-    --no-progress --no-compile-cache >"$R/fact.log" 2>&1 &
-  pids+=($!)
-fi
 
 for p in "${pids[@]}"; do wait "$p" || log "job $p rc=$?"; done
 log "done; packing"
