@@ -10,7 +10,7 @@ set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH="${PYTHONPATH:-}:$PWD"
 OUT=${OUT:-/tmp/out}
 TRAIN_SECONDS=${TRAIN_SECONDS:-330}
-R=/tmp/runs
+R=${RUNS:-/tmp/runs}
 mkdir -p "$R" "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/lidar.log"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$OUT/lidar.log" 2>&1
@@ -27,10 +27,12 @@ run() {  # run NAME train.py flags...
 
 # the map: the readings at the paper's replay ratio (one env per agent), 3x the paper's episodes ...
 run lidar-map-nenv1-lr-loss --preset paper --env lidar --scenario static --variants dqn,ss_per \
-  --reward-modes shaped --lr 1e-3,3e-4 --loss squared,huber --seeds 2 --episodes 3000
+  --reward-modes shaped --lr 1e-3,3e-4 --loss squared,huber --seeds 3 --episodes 3000 \
+  --eval-episodes 100 --eval-budgets 25000,50000,100000,200000,400000
 # ... and eight envs per agent (one update per 8 env steps), all four schemes
 run lidar-map-nenv8 --preset paper --env lidar --scenario static --variants dqn,per,ss,ss_per \
-  --reward-modes shaped --n-envs 8 --episodes 16000 --seeds 2
+  --reward-modes shaped --n-envs 8 --episodes 16000 --seeds 3 \
+  --eval-episodes 100 --eval-budgets 100000,200000,400000,800000,1600000
 # the factorial's sparse half on the paper's protocol (where DQN learns): four schemes x 20 seeds, and
 # SS-PER-DQN with global IS weights; the shaped half is results/paper-lidar-static-20seeds and
 # results/lidar-static-ss_per-global-is-20seeds (same protocol), pooled by python -m sspdqn_jax.claims
