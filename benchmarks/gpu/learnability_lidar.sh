@@ -27,7 +27,7 @@ run() {  # run NAME train.py flags...
 
 # the map: the readings at the paper's replay ratio (one env per agent), 3x the paper's episodes ...
 run lidar-map-nenv1-lr-loss --preset paper --env lidar --scenario static --variants dqn,ss_per \
-  --reward-modes shaped --lr 1e-3,3e-4 --loss squared,huber --seeds 3 --episodes 3000 \
+  --reward-modes shaped --is-weights tier,global --lr 1e-3,3e-4 --loss squared,huber --seeds 3 --episodes 3000 \
   --eval-episodes 100 --eval-budgets 25000,50000,100000,200000,400000
 # ... and eight envs per agent (one update per 8 env steps), all four schemes
 run lidar-map-nenv8 --preset paper --env lidar --scenario static --variants dqn,per,ss,ss_per \
