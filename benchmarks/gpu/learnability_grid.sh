@@ -5,7 +5,7 @@
 #   maps       the 20x20 Grid World learnability programs side by side, each cut by its own time limit so that
 #              everything is written before the command's limit (programs share the GPU with
 #              XLA_PYTHON_CLIENT_PREALLOCATE=false, so their wall times are not throughput figures).
-# Results: $OUT/grid.tgz (run folders under $RUNS, default /tmp/runs) and $OUT/grid.log. From the repo root on
+# Results: $OUT/$TAG.tgz (default grid.tgz: run folders under $RUNS, default /tmp/runs) and $OUT/grid.log. From the repo root on
 # the GPU machine, after the device install line:
 #   SWEEP_GIT_COMMIT=<commit> bash benchmarks/gpu/learnability_grid.sh
 set -u
@@ -73,6 +73,6 @@ for p in "${pids[@]}"; do wait "$p" || log "job $p rc=$?"; done
 log "done; packing"
 for f in "$R"/*.log; do echo "== $f" >>"$OUT/grid.log"; tail -15 "$f" >>"$OUT/grid.log"; done
 # no checkpoints or policies travel back: run folders keep their records, tables and figures
-tar czf "$OUT/grid.tgz" -C "$R" --exclude=checkpoints --exclude=policies --exclude='*.tfevents*' .
+tar czf "$OUT/${TAG:-grid}.tgz" -C "$R" --exclude=checkpoints --exclude=policies --exclude='*.tfevents*' .
 ls -la "$OUT" >>"$OUT/grid.log"
 log "end"

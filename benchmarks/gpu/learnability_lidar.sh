@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# One GPU command (under 10 minutes): the lidar robot's learnability programs and its 20-seed factorial, side by
-# side on the one GPU, each cut by its own --time-limit so that everything is written before the command's
-# limit; then (GRID_FACTORIAL="train.py flags") a 20x20 Grid World factorial beside them. Results:
-# $OUT/lidar.tgz (run folders without checkpoints) and $OUT/lidar.log. From the repo root on the GPU machine,
+# One GPU command (under 10 minutes): the lidar robot's learnability programs (STAGES "maps") and the sparse half
+# of its 20-seed factorial (STAGES "factorial"; default both), side by side on the one GPU, each cut by its own
+# --time-limit so that everything is written before the command's limit; then (GRID_FACTORIAL="train.py
+# flags") a Grid World factorial beside them. Results: $OUT/$TAG.tgz (default lidar.tgz: run folders under
+# $RUNS without checkpoints) and $OUT/lidar.log. From the repo root on the GPU machine,
 # after the device install line (mujoco wheels):
 #   bash benchmarks/gpu/learnability_lidar.sh
 # Programs share the GPU (XLA_PYTHON_CLIENT_PREALLOCATE=false), so their wall times are not throughput figures.
@@ -10,6 +11,7 @@ set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH="${PYTHONPATH:-}:$PWD"
 OUT=${OUT:-/tmp/out}
 TRAIN_SECONDS=${TRAIN_SECONDS:-330}
+STAGES=${STAGES:-"factorial maps"}
 R=${RUNS:-/tmp/runs}
 mkdir -p "$R" "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/lidar.log"; }
@@ -25,6 +27,7 @@ run() {  # run NAME train.py flags...
   log "started $name"
 }
 
+if [[ $STAGES == *maps* ]]; then
 # the map: the readings at the paper's replay ratio (one env per agent), 3x the paper's episodes ...
 run lidar-map-nenv1-lr-loss --preset paper --env lidar --scenario static --variants dqn,ss_per \
   --reward-modes shaped --is-weights tier,global --lr 1e-3,3e-4 --loss squared,huber --seeds 3 --episodes 3000 \
@@ -33,6 +36,8 @@ run lidar-map-nenv1-lr-loss --preset paper --env lidar --scenario static --varia
 run lidar-map-nenv8 --preset paper --env lidar --scenario static --variants dqn,per,ss,ss_per \
   --reward-modes shaped --n-envs 8 --episodes 16000 --seeds 3 \
   --eval-episodes 100 --eval-budgets 100000,200000,400000,800000,1600000
+fi
+if [[ $STAGES == *factorial* ]]; then
 # the factorial's sparse half on the paper's protocol (where DQN learns): four schemes x 20 seeds, and
 # SS-PER-DQN with global IS weights; the shaped half is results/paper-lidar-static-20seeds and
 # results/lidar-static-ss_per-global-is-20seeds (same protocol), pooled by python -m sspdqn_jax.claims
@@ -40,6 +45,7 @@ run lidar-static-sparse-20seeds --preset paper --env lidar --scenario static --v
   --reward-modes sparse --seeds 20
 run lidar-static-sparse-ss_per-global-is-20seeds --preset paper --env lidar --scenario static \
   --variants ss_per --is-weights global --reward-modes sparse --seeds 20
+fi
 if [[ -n ${GRID_FACTORIAL:-} ]]; then
   # shellcheck disable=SC2086  # the flags are meant to split
   run grid-factorial $GRID_FACTORIAL --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --seeds 20
@@ -51,6 +57,6 @@ fi
 for p in "${pids[@]}"; do wait "$p" || log "job $p rc=$?"; done
 log "done; packing"
 for f in "$R"/*.log; do echo "== $f" >>"$OUT/lidar.log"; tail -12 "$f" >>"$OUT/lidar.log"; done
-tar czf "$OUT/lidar.tgz" -C "$R" --exclude=checkpoints --exclude=policies --exclude='*.tfevents*' .
+tar czf "$OUT/${TAG:-lidar}.tgz" -C "$R" --exclude=checkpoints --exclude=policies --exclude='*.tfevents*' .
 ls -la "$OUT" >>"$OUT/lidar.log"
 log "end"
