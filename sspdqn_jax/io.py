@@ -106,11 +106,13 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
 
 
 def atomic_savez(path: str | os.PathLike, /, **arrays) -> None:
-    """`numpy.savez` to `path` exactly (no ".npz" is appended), atomically."""
+    """`numpy.savez_compressed` to `path` exactly (no ".npz" is appended), atomically. Compressed because
+    per-episode records of a few hundred agents are mostly repeats (flags, constant epsilon rows): about 2.4x
+    smaller on disk and in git, and `numpy.load` reads both forms."""
     import numpy as np
 
     with atomic_file(path, "wb") as f:
-        np.savez(f, **arrays)
+        np.savez_compressed(f, **arrays)
 
 
 def remove_orphan_temps(directory: str | os.PathLike, recursive: bool = True) -> list[Path]:
