@@ -52,7 +52,26 @@ def load_run(run_dir: Path) -> dict:
     config = json.loads((run_dir / "config.json").read_text()) if (run_dir / "config.json").exists() else {}
     bud = run_dir / "budget_evals.json"
     budgets = json.loads(bud.read_text()) if bud.exists() else []
-    return dict(agents=agents, metrics=metrics, evals=evals, latency=latency, config=config, budgets=budgets)
+    return dict(
+        agents=with_run_is_weights(agents, config),
+        metrics=metrics,
+        evals=evals,
+        latency=latency,
+        config=config,
+        budgets=budgets,
+    )
+
+
+def with_run_is_weights(agents: list[dict], config: dict) -> list[dict]:
+    """Agents labelled with the run's IS weights when the whole run used global ones (`--is-weights global`):
+    the config alone holds that, and without the label tables and figures would name those agents as the
+    paper's eq. (5) variant. A swept `is_weights` is on the labels already; eq. (5)'s "tier" stays implicit."""
+    exp = config.get("experiment", config.get("args", {}))
+    run_is = exp.get("is_weights") or "tier"
+    run_is = [run_is] if isinstance(run_is, str) else list(run_is)
+    if run_is != ["global"] or not agents or "is_weights" in agents[0]:
+        return agents
+    return [{**a, "is_weights": "global"} for a in agents]
 
 
 def per_agent_stats(run: dict) -> list[dict]:

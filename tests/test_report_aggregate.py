@@ -94,3 +94,32 @@ def test_make_report_writes_the_aggregate(tmp_path):
     assert len(agg) == 1 and agg[0]["seeds"] == [0, 1, 2]
     assert agg[0]["success_rate"]["iqm"] == pytest.approx(report.iqm([0.2, 0.5, 0.9]))
     assert "## Across seeds" in (tmp_path / "table.md").read_text()
+
+
+def test_a_run_trained_with_global_is_weights_says_so_in_its_table(tmp_path):
+    agents = [dict(variant=v, reward_mode="shaped", seed=s) for v in ("dqn", "ss_per") for s in range(2)]
+    n_ep, n_test = 10, 4
+    np.savez(
+        tmp_path / "metrics.npz",
+        written=np.ones((4, n_ep), bool),
+        ret=np.zeros((4, n_ep), np.float32),
+        success=np.zeros((4, n_ep), bool),
+    )
+    success = np.zeros((4, n_test), bool)
+    np.savez(
+        tmp_path / "eval.npz",
+        success=success,
+        collision=~success,
+        length=np.full((4, n_test), 3),
+        optimal_steps=np.full((4, n_test), 2.0),
+    )
+    (tmp_path / "agents.json").write_text(json.dumps(agents))
+    (tmp_path / "config.json").write_text(json.dumps(dict(experiment=dict(is_weights=["global"]))))
+    report.make_report(tmp_path, figures=False)
+    table = (tmp_path / "table.md").read_text()
+    assert "| Variant | Reward | is_weights | Seeds |" in table
+    assert "| SS-PER-DQN (Full) | shaped | global | 2 |" in table
+    # a run at eq. (5)'s weights keeps its table as it was: no IS column
+    (tmp_path / "config.json").write_text(json.dumps(dict(experiment=dict(is_weights=["tier"]))))
+    report.make_report(tmp_path, figures=False)
+    assert "is_weights" not in (tmp_path / "table.md").read_text().split("## Welch")[0]
