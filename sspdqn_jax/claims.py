@@ -199,15 +199,15 @@ def claims_markdown(records: list[dict], sweep_keys=()) -> list[str]:
     return lines
 
 
-def claim_rows(rows: list[dict], sweep_keys, run_is_weights="tier") -> tuple[list[dict], list[str]]:
-    """Rows and sweep keys for `check_claims`: SS-PER agents with global IS weights (from the run's one
-    `is_weights` value or their label) renamed `ss_per+global-is`; the other schemes' rows at global IS left
-    out (dqn and ss repeat their tier rows, since they ignore IS; per at global IS is no claim of the paper)."""
-    run_is = run_is_weights if isinstance(run_is_weights, str) else run_is_weights[0]
+def claim_rows(rows: list[dict], sweep_keys) -> tuple[list[dict], list[str]]:
+    """Rows and sweep keys for `check_claims`: SS-PER agents with global IS weights (their `is_weights` label;
+    `report.load_run` labels a run trained with global weights throughout) renamed `ss_per+global-is`; the
+    other schemes' rows at global IS left out (dqn and ss repeat their tier rows, since they ignore IS; per at
+    global IS is no claim of the paper)."""
     kept = []
     for r in rows:
         r = dict(r)
-        if r.pop("is_weights", run_is) == "global":
+        if r.pop("is_weights", "tier") == "global":
             if r["variant"] != "ss_per":
                 continue
             r["variant"] = GLOBAL_IS
@@ -220,10 +220,7 @@ def rows_of(run_dir: Path) -> tuple[list[dict], list[str]]:
     from sspdqn_jax import report
 
     run = report.load_run(run_dir)
-    exp = run["config"].get("experiment", run["config"].get("args", {}))
-    return claim_rows(
-        report.per_agent_stats(run), report.sweep_keys(run["agents"]), exp.get("is_weights") or "tier"
-    )
+    return claim_rows(report.per_agent_stats(run), report.sweep_keys(run["agents"]))
 
 
 def main(argv=None) -> None:

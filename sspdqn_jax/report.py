@@ -52,26 +52,20 @@ def load_run(run_dir: Path) -> dict:
     config = json.loads((run_dir / "config.json").read_text()) if (run_dir / "config.json").exists() else {}
     bud = run_dir / "budget_evals.json"
     budgets = json.loads(bud.read_text()) if bud.exists() else []
-    return dict(
-        agents=with_run_is_weights(agents, config),
-        metrics=metrics,
-        evals=evals,
-        latency=latency,
-        config=config,
-        budgets=budgets,
-    )
+    if run_is_weights(config) == "global" and agents and "is_weights" not in agents[0]:
+        # the whole run used global IS weights: only the config says so, and without a label its tables and
+        # figures would name those agents as the paper's eq. (5) variant (a swept is_weights is labelled)
+        agents = [{**a, "is_weights": "global"} for a in agents]
+        budgets = [{**b, "is_weights": "global"} for b in budgets]
+    return dict(agents=agents, metrics=metrics, evals=evals, latency=latency, config=config, budgets=budgets)
 
 
-def with_run_is_weights(agents: list[dict], config: dict) -> list[dict]:
-    """Agents labelled with the run's IS weights when the whole run used global ones (`--is-weights global`):
-    the config alone holds that, and without the label tables and figures would name those agents as the
-    paper's eq. (5) variant. A swept `is_weights` is on the labels already; eq. (5)'s "tier" stays implicit."""
+def run_is_weights(config: dict) -> str | None:
+    """The IS-weights setting of a whole run ("tier" = eq. (5), the default; "global"); None when swept."""
     exp = config.get("experiment", config.get("args", {}))
-    run_is = exp.get("is_weights") or "tier"
-    run_is = [run_is] if isinstance(run_is, str) else list(run_is)
-    if run_is != ["global"] or not agents or "is_weights" in agents[0]:
-        return agents
-    return [{**a, "is_weights": "global"} for a in agents]
+    value = exp.get("is_weights") or "tier"
+    values = [value] if isinstance(value, str) else list(value)
+    return values[0] if len(values) == 1 else None
 
 
 def per_agent_stats(run: dict) -> list[dict]:
@@ -609,10 +603,7 @@ def make_report(run_dir: str | Path, figures: bool = True) -> dict:
     label_keys = list(dict.fromkeys(k for a in run["agents"] for k in a))
     summary["aggregate"] = aggregate_groups(rows, label_keys)
     summary["budgets"] = run["budgets"]
-    exp = run["config"].get("experiment", run["config"].get("args", {}))
-    summary["claims"] = claims.check_claims(
-        *claims.claim_rows(rows, summary["sweep"], exp.get("is_weights") or "tier")
-    )
+    summary["claims"] = claims.check_claims(*claims.claim_rows(rows, summary["sweep"]))
     summary["per_agent"] = rows
     atomic_write_json(run_dir / "aggregate.json", summary["aggregate"])
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=float))

@@ -115,10 +115,13 @@ def test_a_run_trained_with_global_is_weights_says_so_in_its_table(tmp_path):
     )
     (tmp_path / "agents.json").write_text(json.dumps(agents))
     (tmp_path / "config.json").write_text(json.dumps(dict(experiment=dict(is_weights=["global"]))))
+    budget = [dict(a, budget=100, env_steps=100, episodes=5, success_rate=0.5) for a in agents]
+    (tmp_path / "budget_evals.json").write_text(json.dumps(budget))
     report.make_report(tmp_path, figures=False)
     table = (tmp_path / "table.md").read_text()
     assert "| Variant | Reward | is_weights | Seeds |" in table
     assert "| SS-PER-DQN (Full) | shaped | global | 2 |" in table
+    assert "| SS-PER-DQN (Full) | shaped | global | 50.0 ± 0.0 |" in table  # the budget table too
     # a run at eq. (5)'s weights keeps its table as it was: no IS column
     (tmp_path / "config.json").write_text(json.dumps(dict(experiment=dict(is_weights=["tier"]))))
     report.make_report(tmp_path, figures=False)
