@@ -69,25 +69,30 @@ def test_groups_are_every_label_value_but_the_seed():
     assert "| ss_per | sparse | 0.0003 | 1 | 50 |" in md
 
 
+def write_run_folder(path, agents, train_ret, train_success, test_success):
+    """The files report.make_report reads: one row per agent, episodes along the last axis."""
+    n_agents, n_test = test_success.shape
+    np.savez(
+        path / "metrics.npz",
+        written=np.ones(train_ret.shape, bool),
+        ret=train_ret.astype(np.float32),
+        success=train_success,
+    )
+    np.savez(
+        path / "eval.npz",
+        success=test_success,
+        collision=~test_success,
+        length=np.full((n_agents, n_test), 7),
+        optimal_steps=np.full((n_agents, n_test), 5.0),
+    )
+    (path / "agents.json").write_text(json.dumps(agents))
+
+
 def test_make_report_writes_the_aggregate(tmp_path):
     agents = [dict(variant="dqn", reward_mode="sparse", seed=s) for s in range(3)]
     r = np.random.default_rng(0)
-    n_ep, n_test = 20, 10
-    np.savez(
-        tmp_path / "metrics.npz",
-        written=np.ones((3, n_ep), bool),
-        ret=r.normal(size=(3, n_ep)).astype(np.float32),
-        success=r.random((3, n_ep)) > 0.5,
-    )
     success = np.array([[1] * 2 + [0] * 8, [1] * 5 + [0] * 5, [1] * 9 + [0]], bool)
-    np.savez(
-        tmp_path / "eval.npz",
-        success=success,
-        collision=~success,
-        length=np.full((3, n_test), 7),
-        optimal_steps=np.full((3, n_test), 5.0),
-    )
-    (tmp_path / "agents.json").write_text(json.dumps(agents))
+    write_run_folder(tmp_path, agents, r.normal(size=(3, 20)), r.random((3, 20)) > 0.5, success)
     summary = report.make_report(tmp_path, figures=False)
     agg = json.loads((tmp_path / "aggregate.json").read_text())
     assert agg == json.loads(json.dumps(summary["aggregate"]))
@@ -98,22 +103,7 @@ def test_make_report_writes_the_aggregate(tmp_path):
 
 def test_a_run_trained_with_global_is_weights_says_so_in_its_table(tmp_path):
     agents = [dict(variant=v, reward_mode="shaped", seed=s) for v in ("dqn", "ss_per") for s in range(2)]
-    n_ep, n_test = 10, 4
-    np.savez(
-        tmp_path / "metrics.npz",
-        written=np.ones((4, n_ep), bool),
-        ret=np.zeros((4, n_ep), np.float32),
-        success=np.zeros((4, n_ep), bool),
-    )
-    success = np.zeros((4, n_test), bool)
-    np.savez(
-        tmp_path / "eval.npz",
-        success=success,
-        collision=~success,
-        length=np.full((4, n_test), 3),
-        optimal_steps=np.full((4, n_test), 2.0),
-    )
-    (tmp_path / "agents.json").write_text(json.dumps(agents))
+    write_run_folder(tmp_path, agents, np.zeros((4, 10)), np.zeros((4, 10), bool), np.zeros((4, 4), bool))
     (tmp_path / "config.json").write_text(json.dumps(dict(experiment=dict(is_weights=["global"]))))
     budget = [dict(a, budget=100, env_steps=100, episodes=5, success_rate=0.5) for a in agents]
     (tmp_path / "budget_evals.json").write_text(json.dumps(budget))
