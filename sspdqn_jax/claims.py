@@ -1,6 +1,6 @@
 """The paper's ablation claims checked against run folders: holds / does not hold / cannot tell.
 
-    python -m sspdqn_jax.claims results/RUN [results/RUN ...] [--out DIR]
+    python -m sspdqn_jax.claims results/RUN [results/RUN ...] [--out DIR] [--no-figure]
 
 Each claim is an ordering of the four schemes on one per-agent metric (Table 3 and Section 3.4), or the
 headline claim that SS-PER-DQN beats each baseline. It is tested pair by pair along the claimed order
@@ -19,6 +19,9 @@ trained with `--is-weights global` contributes its SS-PER agents as `ss_per+glob
 checked a second time with that variant in SS-PER-DQN's place; so does a run that sweeps `--is-weights
 tier,global` (the other schemes' rows at global IS are left out: dqn and ss repeat their tier rows, and per at global IS
 is no claim of the paper).
+
+Writes `claims.json`, `claims.md` and `claims.png` (every agent's greedy success beside each scheme's IQM and
+confidence interval, one panel per reward mode).
 """
 
 import argparse
@@ -215,6 +218,70 @@ def claim_rows(rows: list[dict], sweep_keys) -> tuple[list[dict], list[str]]:
     return kept, [k for k in sweep_keys if k != "is_weights"]
 
 
+FIGURE_SCHEMES = ("dqn", "per", "ss", "ss_per", GLOBAL_IS)
+
+
+def success_panels(rows: list[dict], sweep_keys=()) -> dict:
+    """What `success_figure` draws: for each (sweep point, reward mode), each scheme's per-agent greedy
+    success (%), its IQM and 95% bootstrap CI, in `FIGURE_SCHEMES` order; the data the success claims test."""
+    from sspdqn_jax.report import iqm, iqm_ci
+
+    groups = defaultdict(list)
+    for r in rows:
+        groups[(r["variant"], r["reward_mode"], *(r[k] for k in sweep_keys))].append(r)
+    panels = {}
+    for point in sorted({k[2:] for k in groups}, key=str):
+        for mode in ("sparse", "shaped"):
+            cells = []
+            for scheme in FIGURE_SCHEMES:
+                vals = 100.0 * claim_values(groups.get((scheme, mode, *point), []), "success_rate")
+                if len(vals):
+                    cells.append(dict(scheme=scheme, values=vals, iqm=iqm(vals), ci=iqm_ci([vals])))
+            if cells:
+                panels[(point, mode)] = cells
+    return panels
+
+
+def success_figure(rows: list[dict], sweep_keys, path: Path) -> None:
+    """claims.png: every agent's greedy success (dots), each scheme's IQM (bar) and 95% bootstrap CI (whisker),
+    one panel per reward mode (rows: sweep points), so a verdict can be read against the seeds behind it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sspdqn_jax.report import SHORT_NAMES, STYLE, atomic_savefig, sweep_text
+
+    panels = success_panels(rows, sweep_keys)
+    points = sorted({p for p, _ in panels}, key=str)
+    modes = [m for m in ("sparse", "shaped") if any(k[1] == m for k in panels)]
+    fig, axes = plt.subplots(
+        len(points), len(modes), figsize=(6.4 * len(modes), 3.8 * len(points)), squeeze=False, sharey=True
+    )
+    jitter = np.random.default_rng(0)
+    for (i, point), (j, mode) in itertools.product(enumerate(points), enumerate(modes)):
+        ax, cells = axes[i, j], panels.get((point, mode), [])
+        for x, c in enumerate(cells):
+            color = STYLE["ss_per" if c["scheme"] == GLOBAL_IS else c["scheme"]]["color"]
+            ax.bar(x, c["iqm"], color=color, alpha=0.35 if c["scheme"] == GLOBAL_IS else 0.6, width=0.7)
+            ax.scatter(
+                x + jitter.uniform(-0.2, 0.2, len(c["values"])), c["values"], s=9, color="k", alpha=0.6
+            )
+            lo, hi = c["ci"]
+            if np.isfinite(lo):
+                ax.errorbar(x, c["iqm"], yerr=[[c["iqm"] - lo], [hi - c["iqm"]]], color="k", capsize=4)
+        names = [SHORT_NAMES.get(c["scheme"], "SS-PER-DQN\nglobal IS") for c in cells]
+        ticks = [f"{n}\n(n={len(c['values'])})" for n, c in zip(names, cells, strict=True)]
+        ax.set_xticks(range(len(cells)), ticks, fontsize=8)
+        ax.set_ylim(-3, 103)
+        ax.set_title(f"{mode} reward" + (f", {sweep_text(point, sweep_keys)}" if sweep_keys else ""))
+        if j == 0:
+            ax.set_ylabel("greedy success on test maps (%)")
+    fig.suptitle("Greedy success per agent: IQM (bar), 95% bootstrap CI, one dot per seed", y=1.02)
+    atomic_savefig(fig, path)
+    plt.close(fig)
+
+
 def rows_of(run_dir: Path) -> tuple[list[dict], list[str]]:
     """A run folder's per-agent rows (report.per_agent_stats), prepared by `claim_rows`."""
     from sspdqn_jax import report
@@ -227,7 +294,10 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run_dirs", nargs="+", help="run folders written by train.py (pooled by label)")
     p.add_argument("--alpha", type=float, default=0.05)
-    p.add_argument("--out", help="folder for claims.json and claims.md (default: the first run folder)")
+    p.add_argument(
+        "--out", help="folder for claims.json, claims.md, claims.png (default: the first run folder)"
+    )
+    p.add_argument("--no-figure", action="store_true", help="skip claims.png")
     a = p.parse_args(argv)
     if not 0 < a.alpha < 1:
         p.error(f"--alpha must be in (0, 1), got {a.alpha}")
@@ -243,6 +313,8 @@ def main(argv=None) -> None:
     atomic_write_json(out / "claims.json", dict(runs=[str(d) for d in a.run_dirs], claims=records))
     text = "\n".join(["# The paper's claims on " + ", ".join(a.run_dirs), *claims_markdown(records, keys)])
     atomic_write_text(out / "claims.md", text + "\n")
+    if not a.no_figure and rows:
+        success_figure(rows, keys, out / "claims.png")
     print(text)
 
 

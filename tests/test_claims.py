@@ -105,6 +105,29 @@ def test_cli_on_a_recorded_run(tmp_path):
     assert data["runs"] == [run] and data["claims"]
     assert {r["verdict"] for r in data["claims"]} <= {"holds", "does not hold", "cannot tell"}
     assert "## The paper's claims" in (tmp_path / "claims.md").read_text()
+    assert (tmp_path / "claims.png").stat().st_size > 0
+
+
+def test_the_success_figure_shows_each_scheme_per_reward_mode_in_the_paper_order():
+    rows = rows_with({"ss_per": 0.9, "dqn": 0.5}, noise=0.0)
+    rows += rows_with({"per": 0.2}, reward="sparse", seeds=3, noise=0.0)
+    rows += rows_with({claims.GLOBAL_IS: 0.7}, seeds=5, noise=0.0)
+    panels = claims.success_panels(rows)
+    assert sorted(panels) == [((), "shaped"), ((), "sparse")]
+    shaped = panels[((), "shaped")]
+    assert [c["scheme"] for c in shaped] == ["dqn", "ss_per", claims.GLOBAL_IS]
+    assert [len(c["values"]) for c in shaped] == [20, 20, 5]
+    assert [c["iqm"] for c in shaped] == pytest.approx([50.0, 90.0, 70.0])  # percent
+    (per,) = panels[((), "sparse")]
+    assert per["ci"] == pytest.approx((20.0, 20.0))
+
+
+def test_the_success_figure_has_one_row_of_panels_per_sweep_point(tmp_path):
+    rows = rows_with({"dqn": 0.5}, lr=1e-3) + rows_with({"dqn": 0.6}, lr=3e-4)
+    panels = claims.success_panels(rows, ["lr"])
+    assert sorted(panels) == [((0.0003,), "shaped"), ((0.001,), "shaped")]
+    claims.success_figure(rows, ["lr"], tmp_path / "claims.png")
+    assert (tmp_path / "claims.png").stat().st_size > 0
 
 
 def test_an_is_weights_sweep_is_read_as_ss_per_with_global_is_beside_the_paper_schemes():
