@@ -82,6 +82,13 @@ def enable_compile_cache(on: bool = True) -> None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
 
 
+# Processes leave the run's last barrier together, but one can reach JAX's shutdown barrier (at interpreter
+# exit) minutes after the others on a starved CPU: JAX's 300 s default ran out there once and the run exited
+# with an error after its results were written. A process that dies is still caught by the coordination
+# service's heartbeat (100 s), not by this timeout.
+SHUTDOWN_TIMEOUT_S = 3600
+
+
 def init_distributed(coordinator=None, num_processes=None, process_id=None) -> None:
     """jax.distributed.initialize from the arguments, else $JAX_COORDINATOR_ADDRESS / $JAX_NUM_PROCESSES /
     $JAX_PROCESS_ID, else JAX's own cluster detection (SLURM, Open MPI, ...) for whatever is still unset."""
@@ -95,6 +102,7 @@ def init_distributed(coordinator=None, num_processes=None, process_id=None) -> N
         coordinator_address=coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS") or None,
         num_processes=num_processes if num_processes is not None else env_int("JAX_NUM_PROCESSES"),
         process_id=process_id if process_id is not None else env_int("JAX_PROCESS_ID"),
+        shutdown_timeout_seconds=SHUTDOWN_TIMEOUT_S,
     )
 
 
