@@ -282,6 +282,17 @@ def success_figure(rows: list[dict], sweep_keys, path: Path) -> None:
     plt.close(fig)
 
 
+def first_of_each_agent(rows: list[dict], sweep_keys=()) -> tuple[list[dict], list[dict]]:
+    """(kept, repeated): each agent (scheme, reward, seed, sweep point) once, from its first row; pooled
+    folders that share seeds (a 5-seed run and a 20-seed run of the same protocol) would count one seed twice."""
+    seen, kept, repeated = set(), [], []
+    for r in rows:
+        key = (r["variant"], r["reward_mode"], r["seed"], *(r[k] for k in sweep_keys))
+        (repeated if key in seen else kept).append(r)
+        seen.add(key)
+    return kept, repeated
+
+
 def rows_of(run_dir: Path) -> tuple[list[dict], list[str]]:
     """A run folder's per-agent rows (report.per_agent_stats), prepared by `claim_rows`."""
     from sspdqn_jax import report
@@ -298,6 +309,11 @@ def main(argv=None) -> None:
         "--out", help="folder for claims.json, claims.md, claims.png (default: the first run folder)"
     )
     p.add_argument("--no-figure", action="store_true", help="skip claims.png")
+    p.add_argument(
+        "--first-wins",
+        action="store_true",
+        help="where folders repeat an agent (scheme, reward, seed), keep the earliest folder's; else an error",
+    )
     a = p.parse_args(argv)
     if not 0 < a.alpha < 1:
         p.error(f"--alpha must be in (0, 1), got {a.alpha}")
@@ -306,12 +322,28 @@ def main(argv=None) -> None:
         r, k = rows_of(Path(d))
         if keys is not None and k != keys:
             p.error(f"{d} sweeps {k}, the first folder sweeps {keys}: pool only runs of one sweep")
-        rows, keys = rows + r, k
+        rows, keys = rows + [dict(x, run_dir=str(d)) for x in r], k
+    rows, repeated = first_of_each_agent(rows, keys)
+    if repeated and not a.first_wins:
+        x = repeated[0]
+        p.error(
+            f"{len(repeated)} agents appear in more than one folder (e.g. {x['variant']} {x['reward_mode']} seed "
+            f"{x['seed']} in {x['run_dir']}): one seed counted twice is not two samples; pass --first-wins to "
+            "keep each agent from the earliest folder that has it"
+        )
     records = check_claims(rows, keys, a.alpha)
     out = Path(a.out or a.run_dirs[0])
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "claims.json", dict(runs=[str(d) for d in a.run_dirs], claims=records))
-    text = "\n".join(["# The paper's claims on " + ", ".join(a.run_dirs), *claims_markdown(records, keys)])
+    left_out = [{k: x[k] for k in ("run_dir", "variant", "reward_mode", "seed", *keys)} for x in repeated]
+    atomic_write_json(
+        out / "claims.json", dict(runs=[str(d) for d in a.run_dirs], left_out=left_out, claims=records)
+    )
+    note = (
+        [f"\n{len(repeated)} agents left out: given by an earlier folder (--first-wins)."] if repeated else []
+    )
+    text = "\n".join(
+        ["# The paper's claims on " + ", ".join(a.run_dirs), *note, *claims_markdown(records, keys)]
+    )
     atomic_write_text(out / "claims.md", text + "\n")
     if not a.no_figure and rows:
         success_figure(rows, keys, out / "claims.png")

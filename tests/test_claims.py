@@ -108,6 +108,27 @@ def test_cli_on_a_recorded_run(tmp_path):
     assert (tmp_path / "claims.png").stat().st_size > 0
 
 
+def test_a_folder_given_twice_is_an_error_unless_the_first_wins(tmp_path, capsys):
+    run = str(Path(__file__).resolve().parents[1] / "results" / "cpu-grid8-factorial")
+    with pytest.raises(SystemExit):
+        claims.main([run, run, "--out", str(tmp_path)])
+    assert "appear in more than one folder" in capsys.readouterr().err
+    claims.main([run, run, "--out", str(tmp_path), "--first-wins", "--no-figure"])
+    data = json.loads((tmp_path / "claims.json").read_text())
+    n_agents = len(json.loads((Path(run) / "agents.json").read_text()))
+    assert len(data["left_out"]) == n_agents
+    one = claims.check_claims(claims.rows_of(Path(run))[0])
+    assert [r["verdict"] for r in data["claims"]] == [r["verdict"] for r in one]
+
+
+def test_first_of_each_agent_keeps_the_earliest_row_per_seed():
+    a = rows_with({"dqn": 0.5}, seeds=3, source="a")
+    b = rows_with({"dqn": 0.9}, seeds=5, source="b")
+    kept, repeated = claims.first_of_each_agent(a + b)
+    assert [(r["seed"], r["source"]) for r in kept] == [(0, "a"), (1, "a"), (2, "a"), (3, "b"), (4, "b")]
+    assert [(r["seed"], r["source"]) for r in repeated] == [(0, "b"), (1, "b"), (2, "b")]
+
+
 def test_the_success_figure_shows_each_scheme_per_reward_mode_in_the_paper_order():
     rows = rows_with({"ss_per": 0.9, "dqn": 0.5}, noise=0.0)
     rows += rows_with({"per": 0.2}, reward="sparse", seeds=3, noise=0.0)
