@@ -114,11 +114,17 @@ def verdict(outcomes: list[str]) -> str:
     return "cannot tell"
 
 
-def check_claims(rows: list[dict], sweep_keys=(), alpha: float = 0.05) -> list[dict]:
-    """One record per (claim, comparison, full method, sweep point) whose schemes are all present in `rows`."""
+def scheme_groups(rows: list[dict], sweep_keys=()) -> defaultdict:
+    """Rows by (scheme, reward mode, *sweep point): one group holds a scheme's seeds."""
     groups = defaultdict(list)
     for r in rows:
         groups[(r["variant"], r["reward_mode"], *(r[k] for k in sweep_keys))].append(r)
+    return groups
+
+
+def check_claims(rows: list[dict], sweep_keys=(), alpha: float = 0.05) -> list[dict]:
+    """One record per (claim, comparison, full method, sweep point) whose schemes are all present in `rows`."""
+    groups = scheme_groups(rows, sweep_keys)
     points = sorted({k[2:] for k in groups}, key=str)
     fulls = ["ss_per"] + ([GLOBAL_IS] if any(k[0] == GLOBAL_IS for k in groups) else [])
     out = []
@@ -226,9 +232,7 @@ def success_panels(rows: list[dict], sweep_keys=()) -> dict:
     success (%), its IQM and 95% bootstrap CI, in `FIGURE_SCHEMES` order; the data the success claims test."""
     from sspdqn_jax.report import iqm, iqm_ci
 
-    groups = defaultdict(list)
-    for r in rows:
-        groups[(r["variant"], r["reward_mode"], *(r[k] for k in sweep_keys))].append(r)
+    groups = scheme_groups(rows, sweep_keys)
     panels = {}
     for point in sorted({k[2:] for k in groups}, key=str):
         for mode in ("sparse", "shaped"):
