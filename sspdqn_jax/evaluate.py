@@ -112,9 +112,13 @@ def summarize_eval(ev: dict) -> dict:
     }
 
 
-def decision_latency_ms(network, params, example_obs, n: int = 500, warmup: int = 20) -> float:
-    """Mean wall-clock of one jitted greedy action at batch 1 (dispatch included), after warm-up."""
-    act = jax.jit(lambda p, o: jnp.argmax(network.apply(p, o), axis=-1))
+def greedy_action_fn(network):
+    """One jitted greedy action (argmax of the Q-values), to be built once and reused: a new `jax.jit` of a
+    new lambda compiles again, which for hundreds of agents costs minutes on a GPU."""
+    return jax.jit(lambda p, o: jnp.argmax(network.apply(p, o), axis=-1))
+
+
+def _mean_call_ms(act, params, example_obs, n: int, warmup: int) -> float:
     obs = jax.tree.map(lambda x: jnp.asarray(x)[None], example_obs)
     for _ in range(warmup):
         act(params, obs).block_until_ready()
@@ -122,6 +126,11 @@ def decision_latency_ms(network, params, example_obs, n: int = 500, warmup: int 
     for _ in range(n):
         act(params, obs).block_until_ready()
     return (time.perf_counter() - t0) / n * 1e3
+
+
+def decision_latency_ms(network, params, example_obs, n: int = 500, warmup: int = 20) -> float:
+    """Mean wall-clock of one jitted greedy action at batch 1 (dispatch included), after warm-up."""
+    return _mean_call_ms(greedy_action_fn(network), params, example_obs, n, warmup)
 
 
 def decision_latency_ms_per_agent(
@@ -134,13 +143,10 @@ def decision_latency_ms_per_agent(
         raise ValueError("stacked_params has no arrays")
     n_agents = int(leaves[0].shape[0])
     device = jax.local_devices()[0]
+    act = greedy_action_fn(network)
     return [
-        decision_latency_ms(
-            network,
-            jax.device_put(jax.tree.map(lambda x: x[i], stacked_params), device),
-            example_obs,
-            n,
-            warmup,
+        _mean_call_ms(
+            act, jax.device_put(jax.tree.map(lambda x: x[i], stacked_params), device), example_obs, n, warmup
         )
         for i in range(n_agents)
     ]

@@ -59,8 +59,17 @@ def test_planning_time_is_measured_for_every_agent():
     obs, _ = env.reset(jax.random.key(0), env.make_params())
     net = make_network(obs, env.num_actions)
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *[net.init(jax.random.key(i), obs) for i in range(3)])
+    traces = []
+    original_apply = net.apply
+
+    def counting_apply(*args, **kwargs):  # runs once per trace of the jitted action, not per call
+        traces.append(1)
+        return original_apply(*args, **kwargs)
+
+    object.__setattr__(net, "apply", counting_apply)
     times = decision_latency_ms_per_agent(net, stacked, obs, n=5, warmup=2)
     assert len(times) == 3 and all(t > 0 for t in times)
+    assert len(traces) == 1, "one compiled greedy action for every agent, not one compile per agent"
     assert report.planning_time_ms({"per_agent": times}, 2, "dqn") == times[2]
     assert report.planning_time_ms({"dqn": 0.5}, 2, "dqn") == 0.5  # older folders: one figure per variant
     assert np.isnan(report.planning_time_ms({}, 0, "dqn"))
