@@ -430,6 +430,8 @@ def budget_markdown(budgets: list[dict], keys: list[str]) -> list[str]:
 
 
 def budget_figure(run: dict, rows: list[dict], out: Path, plt) -> list[str]:
+    from matplotlib.ticker import EngFormatter
+
     keys = sweep_keys(run["agents"])
     curves = budget_curves(run.get("budgets") or [], rows, keys)
     if not curves:
@@ -449,6 +451,8 @@ def budget_figure(run: dict, rows: list[dict], out: Path, plt) -> list[str]:
         axes[0, c].set_xlabel("agent env steps (last point: end of training)")
         axes[0, c].set_ylabel("greedy test success (%)")
         axes[0, c].set_ylim(0, 100)
+        # env-step budgets run to millions: engineering notation (100k, 1M) keeps the tick labels apart
+        axes[0, c].xaxis.set_major_formatter(EngFormatter(sep=""))
         axes[0, c].legend(fontsize=7)
     fig.suptitle("Greedy success vs training budget (mean; band = seed range)")
     atomic_savefig(fig, out / "fig5_budget.png")
