@@ -3,7 +3,6 @@
 Compares, at each capacity and batch size, the four presets of `sspdqn_jax.replay` (and, at small
 capacities, all four vmapped in one program), a plain uniform ring buffer (randint + gather, no priorities)
 and flashbax's prioritised flat buffer (sample, IS weights from its probabilities, set_priorities).
-`--buffer stratified,pallas` adds an ss_per row by the opt-in Pallas buffer (`sspdqn_jax.accel`, a GPU).
 
     python benchmarks/bench_replay.py --capacities 10000,1000000 --batch 64 --iters 200 --out DIR
 
@@ -12,7 +11,6 @@ follows jax.default_backend()).
 """
 
 import argparse
-import importlib
 import json
 import pathlib
 import platform
@@ -201,12 +199,6 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="timed runs per row (median reported)")
     ap.add_argument("--image", default="7,7,2", help="obs image shape (Grid World: view 7 -> 7,7,2)")
     ap.add_argument("--vector", type=int, default=6, help="obs vector size")
-    ap.add_argument(
-        "--buffer",
-        default="stratified",
-        help="comma list: stratified (replay.STRATIFIED, every preset), pallas (sspdqn_jax.accel.PALLAS, ss_per "
-        "only, a GPU, capacities up to 65,536)",
-    )
     ap.add_argument("--vmap-max-capacity", type=int, default=100_000, help="vmapped-presets row up to this")
     ap.add_argument("--presets", default=",".join(replay.PRESETS), help="comma list of presets to time")
     ap.add_argument("--no-flashbax", action="store_true", help="skip the flashbax rows")
@@ -215,9 +207,6 @@ def main() -> None:
     commit = git_commit()  # at start: the code that is imported and timed
 
     example = transition_example(tuple(int(s) for s in args.image.split(",")), args.vector)
-    buffers = [b.strip() for b in args.buffer.split(",") if b.strip()]
-    if not buffers or set(buffers) - {"stratified", "pallas"}:
-        ap.error(f"--buffer must be a comma list of stratified, pallas; got {args.buffer!r}")
     presets = args.presets.split(",")
     if set(presets) - set(replay.PRESETS):
         ap.error(
@@ -257,27 +246,19 @@ def main() -> None:
         cases.append(Case("uniform ring buffer", "randint + gather", run, *slot("uniform")))
 
         box["ours"] = ours_filled(key, example, capacity, replay.PRESETS["ss_per"])  # shared by every row
-        for buffer in buffers:
-            if buffer == "pallas" and box["ours"].priority.shape[1] > 16**2:
-                continue  # the Pallas kernels take fan-outs up to 16 (capacities up to 65,536)
-            rb = (
-                replay.STRATIFIED
-                if buffer == "stratified"
-                else importlib.import_module("sspdqn_jax.accel").PALLAS
-            )
-            for name, rp in replay.PRESETS.items():
-                if name not in presets or (buffer != "stratified" and name != "ss_per"):
-                    continue
-                run = jax.jit(ours_runner(B, T, rb), donate_argnums=0)
-                rp_box = [jax.tree.map(jnp.copy, rp)]  # donated with the carry, so kept per case
+        for name, rp in replay.PRESETS.items():
+            if name not in presets:
+                continue
+            run = jax.jit(ours_runner(B, T), donate_argnums=0)
+            rp_box = [jax.tree.map(jnp.copy, rp)]  # donated with the carry, so kept per case
 
-                def get(rp_box=rp_box):
-                    return (box["ours"], rp_box[0], jnp.float32(0))
+            def get(rp_box=rp_box):
+                return (box["ours"], rp_box[0], jnp.float32(0))
 
-                def put(carry, rp_box=rp_box):
-                    box["ours"], rp_box[0] = carry[0], carry[1]
+            def put(carry, rp_box=rp_box):
+                box["ours"], rp_box[0] = carry[0], carry[1]
 
-                cases.append(Case(f"ours {name}", f"{buffer} buffer", run, get, put))
+            cases.append(Case(f"ours {name}", "stratified buffer", run, get, put))
 
         if capacity <= args.vmap_max_capacity:
             names = list(replay.PRESETS)

@@ -2,18 +2,16 @@
 relative to a plain-uniform DQN step, decision latency, and (--table3) the wall-clock of Table 3's grid.
 
     python benchmarks/bench_train.py --agents 1,20,200 --steps 1000 --out DIR
-    python benchmarks/bench_train.py --agents "" --ratio-agents 20 --buffer stratified,pallas --out DIR
+    python benchmarks/bench_train.py --agents "" --ratio-agents 20 --out DIR
     python benchmarks/bench_train.py --table3 --out DIR          # 4 variants x 5 seeds x 1,000 episodes
 
 Every timing is the median of --repeats timed chunks after a warm-up chunk (compilation and buffer fill
-excluded); learning is on from the first timed step. The SS-PER / uniform-DQN ratios time every buffer of
---buffer and the uniform-buffer DQN step in interleaved rounds (one chunk of each per round), so a change of
-load on a shared machine hits all rows alike. Writes DIR/bench_train.{md,json}.
+excluded); learning is on from the first timed step. The SS-PER / uniform-DQN ratio times the SS-PER step
+(`replay.STRATIFIED`) and the uniform-buffer DQN step in interleaved rounds (one chunk of each per round), so
+a change of load on a shared machine hits both rows alike. Writes DIR/bench_train.{md,json}.
 """
 
 import argparse
-import importlib
-import importlib.util
 import json
 import os
 import statistics
@@ -30,11 +28,6 @@ from sspdqn_jax import replay, replay_uniform, trainer  # noqa: E402
 from sspdqn_jax.evaluate import decision_latency_ms  # noqa: E402
 
 VARIANTS = ("ss_per", "per", "ss", "dqn")
-# --buffer names: the library's buffer, and the opt-in accelerated one where this checkout has it (imported
-# only when asked for).
-BUFFERS = {"stratified": lambda: replay.STRATIFIED}
-if importlib.util.find_spec("sspdqn_jax.accel"):
-    BUFFERS["pallas"] = lambda: importlib.import_module("sspdqn_jax.accel").PALLAS
 
 
 def make_env(name: str, grid_size: int):
@@ -107,12 +100,11 @@ def time_chunks(env, params_for, n_agents, steps, repeats, variants, n_envs=1):
     )
 
 
-def ratios(env, params_for, n_agents, steps, repeats, buffers):
-    """us per step of SS-PER by each named buffer and of DQN by the uniform buffer, in interleaved rounds;
-    each SS-PER row's ratio is its median over the uniform row's median (the same for the minima, and for
-    the median process CPU time, the steadier figure on a shared CPU)."""
-    rows = {"uniform_dqn": (replay_uniform.UNIFORM, ("dqn",))}
-    rows |= {name: (BUFFERS[name](), ("ss_per",)) for name in buffers}
+def ratios(env, params_for, n_agents, steps, repeats):
+    """us per step of SS-PER by the stratified buffer and of DQN by the uniform buffer, in interleaved
+    rounds; the SS-PER row's ratio is its median over the uniform row's median (the same for the minima, and
+    for the median process CPU time, the steadier figure on a shared CPU)."""
+    rows = {"uniform_dqn": (replay_uniform.UNIFORM, ("dqn",)), "stratified": (replay.STRATIFIED, ("ss_per",))}
     boxes = {}
     for name, (buf, variants) in rows.items():
         tr, chunk, state, hps, compile_s = compiled_chunk(env, params_for, n_agents, steps, variants, buf)
@@ -129,14 +121,13 @@ def ratios(env, params_for, n_agents, steps, repeats, buffers):
         assert int(box["state"].n_updates.min()) > 0
         out[name] = dict(median_us=statistics.median(box["times"]), min_us=min(box["times"]),
                          cpu_median_us=statistics.median(box["cpu"]), first_chunk_s=box["first_chunk_s"])  # fmt: skip
-    u = out["uniform_dqn"]
-    for name in buffers:
-        out[name] |= dict(
-            ratio=out[name]["median_us"] / u["median_us"],
-            ratio_min=out[name]["min_us"] / u["min_us"],
-            ratio_cpu=out[name]["cpu_median_us"] / u["cpu_median_us"],
-        )
-    last = boxes[buffers[0]]
+    u, s = out["uniform_dqn"], out["stratified"]
+    s |= dict(
+        ratio=s["median_us"] / u["median_us"],
+        ratio_min=s["min_us"] / u["min_us"],
+        ratio_cpu=s["cpu_median_us"] / u["cpu_median_us"],
+    )
+    last = boxes["stratified"]
     return dict(agents=n_agents, steps=steps, rounds=repeats, rows=out), last["tr"], last["state"]
 
 
@@ -176,19 +167,10 @@ def main(argv=None):
     )
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--ratio-agents", type=int, default=20, help="agents for the SS-PER vs uniform-DQN ratio")
-    p.add_argument(
-        "--buffer",
-        default="stratified",
-        help=f"comma list of buffers to time SS-PER with, against the uniform-buffer DQN step: {tuple(BUFFERS)} "
-        "(pallas: sspdqn_jax.accel.PALLAS, a GPU only)",
-    )
     p.add_argument("--table3", action="store_true", help="also time Table 3's grid end to end")
     p.add_argument("--table3-episodes", type=int, default=1000)
     p.add_argument("--out", default="benchmarks/out")
     args = p.parse_args(argv)
-    buffers = [b.strip() for b in args.buffer.split(",") if b.strip()]
-    if not buffers or any(b not in BUFFERS for b in buffers):
-        p.error(f"--buffer must be a comma list of {tuple(BUFFERS)}, got {args.buffer!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env, params_for = make_env(args.env, args.grid_size)
@@ -207,7 +189,7 @@ def main(argv=None):
             rows.append(r)
             print(json.dumps(r), flush=True)
     # The SS-PER step against the plainest DQN step (uniform ring buffer), same agent count.
-    ratio, tr, state = ratios(env, params_for, args.ratio_agents, args.steps, args.repeats, buffers)
+    ratio, tr, state = ratios(env, params_for, args.ratio_agents, args.steps, args.repeats)
     print(json.dumps(ratio), flush=True)
     obs0, _ = env.reset(jax.random.key(0), params_for("shaped"))
     params0 = jax.tree.map(lambda x: x[0], state.params)

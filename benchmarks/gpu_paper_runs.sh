@@ -24,13 +24,12 @@ R=/tmp/r; mkdir -p $R
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $R/gpu-$STAGE.txt 2>&1
 T=${T:-540}; TL=${TL:+--time-limit $TL}
 go() { name=$1; shift; echo "== $name: $*"; ( time timeout $T python train.py "$@" --out $R --run-name $name --no-progress --checkpoint-seconds 100000 $TL ) > $R/$name.log 2>&1; echo "$name rc=$?"; tail -n 4 $R/$name.log; }
-# replay_times LIMIT_S CAPACITIES: bench_replay alone on the GPU (nothing else running), into $Q; the Pallas
-# buffer's row at capacities up to 65,536.
+# replay_times LIMIT_S CAPACITIES: bench_replay alone on the GPU (nothing else running), into $Q.
 Q=$R/bench
 replay_times() {
   ( unset XLA_PYTHON_CLIENT_MEM_FRACTION; mkdir -p $Q
     timeout $1 python benchmarks/bench_replay.py --capacities $2 --batch 64 --iters 200 --repeats 3 \
-      --buffer stratified${3:-} --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1
+      --vmap-max-capacity 0 --out $Q/replay > $Q/replay.log 2>&1
     echo "replay rc=$?"; grep "C=" $Q/replay.log )
 }
 # Two processes share the GPU (each step is launch-bound, so they overlap); neither may take all its memory.
@@ -58,8 +57,8 @@ case $STAGE in
     go paper-grid-20seeds --preset paper --env grid --reward-modes paper --seeds 20 &
     wait ;;
   replay)
-    # Replay timings only (ours by both buffers, uniform, flashbax), for the last minutes of device time.
-    replay_times $T ${CAPS:-10000} ,pallas ;;
+    # Replay timings only (ours, uniform, flashbax), for the last minutes of device time.
+    replay_times $T ${CAPS:-10000} ;;
   gis)
     # The global-IS ablation (results/README.md's hypothesis), paired by seed with paper-lidar-static/dynamic
     # (SEEDS=20: with paper-lidar-*-20seeds).
@@ -82,7 +81,7 @@ case $STAGE in
         --out $Q/replay-$d > $Q/replay-$d.log 2>&1); echo "replay $d rc=$?"
     done
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
-      --buffer stratified,pallas --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
+      --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 30 $Q/*.log ;;
   bench)
     # Replay and train-step timings alone on the GPU (nothing else running), then the 20-seed lidar runs.
@@ -93,7 +92,7 @@ case $STAGE in
         --out $Q/replay-alt > $Q/replay-alt.log 2>&1); echo "replay alt rc=$?"
     fi
     timeout 150 python benchmarks/bench_train.py --env grid --agents 20 --steps 500 --repeats 3 --ratio-agents 20 \
-      --buffer stratified,pallas --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
+      --out $Q/train > $Q/train.log 2>&1; echo "train rc=$?"
     tail -n 40 $Q/*.log
     export XLA_PYTHON_CLIENT_MEM_FRACTION=0.3
     go paper-lidar-static-20seeds --preset paper --env lidar --scenario static --reward-modes shaped --seeds 20 &

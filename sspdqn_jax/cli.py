@@ -205,7 +205,9 @@ def parse(argv=None) -> tuple[ExperimentConfig, dict, bool]:
         base.get("experiment"), dict
     ):  # a run folder's config.json: run that again, under a new name
         base = {k: v for k, v in base["experiment"].items() if k != "run_name"}
-    base = {k: v for k, v in base.items() if k != "schema_version"}
+    base = {
+        k: v for k, v in experiment.drop_retired(base, f"--config={file}").items() if k != "schema_version"
+    }
     unknown = sorted(set(base) - set(SPECS))
     if unknown:
         raise ConfigError(f"--config={file}: unknown field {unknown[0]!r}")

@@ -36,7 +36,6 @@ DEFAULTS: dict[str, Any] = dict(
     env="grid",
     scenario="static",
     is_weights=("tier",),
-    replay_kernels=False,
     seed_start=0,
     fixed_map=False,
     egocentric=(False,),
@@ -249,11 +248,6 @@ SPECS: dict[str, Spec] = dict(
         choices=("tier", "global"),
         many=True,
     ),
-    replay_kernels=Spec(
-        bool,
-        "draw and update the replay with the opt-in Pallas GPU kernels (sspdqn_jax.accel.PALLAS, the same law "
-        "as the default XLA path; GPU only; docs/accel.md)",
-    ),
     seeds=Spec(int, "seeds per (sweep point, variant, reward mode)", lo=1),
     seed_start=Spec(int, "first seed", lo=0, hi=1_000_000_000),
     episodes=Spec(int, "training episodes per agent", lo=1),
@@ -355,7 +349,6 @@ class ExperimentConfig:
     variants: tuple[str, ...] | None = None
     reward_modes: tuple[str, ...] | None = None
     is_weights: str | tuple[str, ...] | None = None
-    replay_kernels: bool | None = None
     seeds: int | None = None
     seed_start: int | None = None
     episodes: int | None = None
@@ -490,7 +483,7 @@ class ExperimentConfig:
             raise ConfigError(f"{source}: must be a mapping of field names to values")
         if "experiment" in d and isinstance(d["experiment"], dict):  # a run folder's config.json
             d = d["experiment"]
-        d = dict(d)
+        d = drop_retired(d, source)
         version = d.pop("schema_version", SCHEMA_VERSION)
         if not isinstance(version, int) or version > SCHEMA_VERSION:
             raise ConfigError(
@@ -512,6 +505,23 @@ class ExperimentConfig:
 
     def replace(self, **changes) -> "ExperimentConfig":
         return dataclasses.replace(self, **changes)
+
+
+RETIRED: dict[str, Any] = {"replay_kernels": False}
+"""Fields older config.json files hold that this version no longer has, each with the value that means what
+this version does: `replay_kernels` picked the Pallas replay kernels, which were removed."""
+
+
+def drop_retired(d: dict, source: str = "config") -> dict:
+    """A copy of the mapping `d` without its `RETIRED` fields; a ConfigError for one set to another value."""
+    d = dict(d)
+    for name, value in RETIRED.items():
+        if name in d:
+            if d[name] is not value:
+                why = f"{flag(name)} was removed; allowed: {value!r} or no such field"
+                raise ConfigError(f"{source}: {name}={d[name]!r}: {why}")
+            del d[name]
+    return d
 
 
 def _as_tuple(value: Any, spec: Spec) -> Any:

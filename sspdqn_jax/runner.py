@@ -24,17 +24,6 @@ from sspdqn_jax.experiment import ConfigError, ExperimentConfig
 FINISHED_MARKER = "summary.json"  # written last (by the report): a run folder with it is a finished run
 
 
-def replay_buffer(config):
-    """The replay buffer value the trainer takes: replay.py's XLA buffer, or the opt-in Pallas kernels."""
-    if config.replay_kernels:
-        from sspdqn_jax import accel
-
-        return accel.PALLAS
-    from sspdqn_jax import replay
-
-    return replay.STRATIFIED
-
-
 class RunError(RuntimeError):
     """The run cannot start or cannot go on (the folder exists, non-finite values, ...); one-line message."""
 
@@ -202,11 +191,6 @@ def run(
             f"--devices={config.devices}: this machine has {jax.device_count()} (jax.device_count()); "
             f"allowed: an integer in [1, {jax.device_count()}]"
         )
-    if config.replay_kernels and jax.default_backend() != "gpu":
-        raise ConfigError(
-            f"--replay-kernels: the Pallas replay kernels need a GPU, this backend is {jax.default_backend()!r}; "
-            "allowed: only with a CUDA jax"
-        )
     # Every process must name the same folder: the default name's time stamp is process 0's.
     stamp = sharding.agree(int(time.time())) if jax.process_count() > 1 else int(time.time())
     run_name = config.resolved_run_name(datetime.datetime.fromtimestamp(stamp).strftime("%Y%m%d-%H%M%S"))
@@ -284,9 +268,7 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         ckpts = closing.enter_context(
             Checkpointer(run_dir / "checkpoints", keep=config.keep_checkpoints or 2)
         )
-        tr = trainer.make_train(
-            env, train_config, example_env_params=agents.example_env_params, buffer=replay_buffer(config)
-        )
+        tr = trainer.make_train(env, train_config, example_env_params=agents.example_env_params)
         init = jax.jit(jax.vmap(tr.init))
         chunk = jax.jit(jax.vmap(tr.run_chunk), donate_argnums=0)
         state = init(hps, keys)

@@ -106,6 +106,16 @@ def test_json_and_yaml_round_trip(tmp_path):
         ExperimentConfig.from_json(json.dumps({"schema_version": experiment.SCHEMA_VERSION + 1}))
 
 
+def test_retired_field_of_older_config_files(tmp_path):
+    # Older run folders' config.json hold replay_kernels (the removed Pallas replay kernels), false.
+    old = {"experiment": {**ExperimentConfig().to_dict(), "replay_kernels": False}}
+    assert ExperimentConfig.from_dict(old) == ExperimentConfig()
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    assert cli.parse(["--config", str(tmp_path / "config.json")])[0] == ExperimentConfig()
+    with pytest.raises(ConfigError, match="--replay-kernels was removed"):
+        ExperimentConfig.from_dict({"replay_kernels": True})
+
+
 def test_print_config_is_a_valid_config_file(tmp_path):
     p = subprocess.run(
         [sys.executable, "train.py", "--print-config", "--preset", "paper", "--lr", "1e-3,3e-4"],

@@ -37,7 +37,7 @@ if [[ $STAGES == *bench* ]]; then
     --out "$R/bench" >"$R/profile.log" 2>&1 || log "profile rc=$?"
   log "bench_train"
   timeout 170 python benchmarks/bench_train.py --agents 500 --n-envs 1,8 --steps 200 --repeats 2 \
-    --ratio-agents 20 --buffer stratified,pallas --out "$R/bench" >"$R/bench.log" 2>&1 || log "bench rc=$?"
+    --ratio-agents 20 --out "$R/bench" >"$R/bench.log" 2>&1 || log "bench rc=$?"
   tail -40 "$R/bench/bench_train.md" "$R/bench/profile_step.md" >>"$OUT/grid.log" 2>&1
 fi
 
