@@ -103,6 +103,31 @@ PRESETS: dict[str, dict[str, Any]] = {
         eval_episodes=100,
         eval_budgets=(16000, 32000, 64000, 128000),
     ),
+    # The 20x20 frontier at the paper's density 0.2 (results/README.md, the learnability map; a GPU protocol:
+    # hours on a CPU): egocentric, 8 envs per agent, episodes of at most 300 steps, a 100k buffer, target sync
+    # every 500 updates, epsilon decay 0.9995 per episode, 100,000 episodes (about 4.4M env steps per agent).
+    # On one H200 in 290 s (3 seeds): DQN 81%, SS-PER-DQN 71% (eq. (5)) and 85% (global IS weights) greedy
+    # success; the paper's 94.5% is not reached. DQN and SS-DQN ignore the IS axis, so their "global" agents
+    # repeat the "tier" ones. Not the paper's protocol.
+    "grid20": dict(
+        variants=("dqn", "ss_per"),
+        reward_modes=("shaped",),
+        is_weights=("tier", "global"),
+        seeds=3,
+        episodes=100_000,
+        max_steps=300,
+        grid_size=20,
+        density=(0.2,),
+        egocentric=(True,),
+        n_envs=8,
+        buffer=100_000,
+        target_update=500,
+        eps_decay=0.9995,
+        learning_starts=500,
+        chunk_steps=500,
+        eval_episodes=100,
+        eval_budgets=(250_000, 500_000, 1_000_000, 2_000_000, 4_000_000),
+    ),
     # Table 3's protocol: 4 variants x both reward modes x 5 seeds x 1,000 episodes x <= 500 steps, 20x20 grid
     # at density 0.2, 200 test episodes.
     "paper": dict(
