@@ -22,13 +22,23 @@ SW=benchmarks/learnability/sweep.py
 
 if [[ $STAGES == *factorial* ]]; then
   log "factorial (8x8 small protocol, 20 seeds, alone)"
-  # the paper's four schemes x {sparse, shaped} x IS weights {eq. (5), global} x 20 seeds in one program
-  # (dqn and ss ignore the IS axis), with greedy evaluations along the way for success-vs-budget curves
-  timeout $((FACTORIAL_SECONDS + 120)) python train.py --preset small \
-    --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --is-weights tier,global --seeds 20 \
-    --eval-episodes 200 --eval-budgets 5000,10000,20000,40000 --out "$R" --run-name grid8-small-factorial \
-    --time-limit "$FACTORIAL_SECONDS" --no-progress --no-compile-cache >"$R/fact.log" 2>&1 || log "factorial rc=$?"
-  tail -5 "$R/fact.log" >>"$OUT/grid.log"
+  # the paper's four schemes x {sparse, shaped} x 20 seeds, and SS-PER-DQN with global IS weights beside it, as
+  # two programs: one program with --is-weights tier,global would also train DQN, PER-DQN and SS-DQN twice
+  # (their agents do not depend on the IS choice), 320 agents instead of 200, and on 2026-12-21 an H100 then
+  # finished only 667-850 of the sparse agents' 1,000 episodes in 200 s
+  common=(--preset small --seeds 20 --eval-episodes 200 --eval-budgets 5000,10000,20000,40000 --out "$R"
+    --time-limit "$FACTORIAL_SECONDS" --no-progress --no-compile-cache)
+  XLA_PYTHON_CLIENT_PREALLOCATE=false timeout $((FACTORIAL_SECONDS + 120)) python train.py "${common[@]}" \
+    --variants dqn,per,ss,ss_per --reward-modes sparse,shaped --run-name grid8-small-factorial \
+    >"$R/fact.log" 2>&1 &
+  f1=$!
+  XLA_PYTHON_CLIENT_PREALLOCATE=false timeout $((FACTORIAL_SECONDS + 120)) python train.py "${common[@]}" \
+    --variants ss_per --is-weights global --reward-modes sparse,shaped \
+    --run-name grid8-small-factorial-ss_per-global-is >"$R/fact-global-is.log" 2>&1 &
+  f2=$!
+  wait $f1 || log "factorial rc=$?"
+  wait $f2 || log "factorial (global IS) rc=$?"
+  tail -5 "$R/fact.log" "$R/fact-global-is.log" >>"$OUT/grid.log"
 fi
 
 if [[ $STAGES == *bench* ]]; then
