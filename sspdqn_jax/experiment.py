@@ -128,6 +128,24 @@ PRESETS: dict[str, dict[str, Any]] = {
         eval_episodes=100,
         eval_budgets=(250_000, 500_000, 1_000_000, 2_000_000, 4_000_000),
     ),
+    # The best lidar protocol found (results/README.md, the lidar map): the paper's static scene and Table 2's
+    # settings with 8 envs per agent (one gradient update per vector step), the four schemes shaped. On one H100
+    # (3 seeds, stopped by a 310 s limit at 10,034-15,155 episodes): DQN 84% greedy success at 800k env steps,
+    # SS-PER-DQN 56%; the paper's 89% is not reached. Not the paper's protocol.
+    "lidar8": dict(
+        env="lidar",
+        scenario="static",
+        variants=VARIANTS,
+        reward_modes=("shaped",),
+        seeds=3,
+        episodes=16_000,
+        max_steps=500,
+        n_envs=8,
+        learning_starts=1000,
+        chunk_steps=2000,
+        eval_episodes=100,
+        eval_budgets=(100_000, 200_000, 400_000, 800_000, 1_600_000),
+    ),
     # Table 3's protocol: 4 variants x both reward modes x 5 seeds x 1,000 episodes x <= 500 steps, 20x20 grid
     # at density 0.2, 200 test episodes.
     "paper": dict(

@@ -261,7 +261,7 @@ def test_devices_beyond_the_machine_is_one_line(tmp_path):
 def test_help_shows_preset_values_once():
     text = cli.build_parser().format_help()
     assert "(default: None)" not in text
-    assert "small: 60, dense10: 100, grid20: 300, paper: 500" in " ".join(
+    assert "small: 60, dense10: 100, grid20: 300, lidar8: 500, paper: 500" in " ".join(
         text.split()
     )  # --max-steps: each preset's value
     assert "(default: 64)" in " ".join(text.split())  # --batch-size: one value when the presets agree

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -89,6 +90,34 @@ def test_presets_fill_unset_fields_and_flags_win():
     lidar = ExperimentConfig(preset="paper", env="lidar")
     assert lidar.grid_size is None and lidar.density is None and lidar.scenario == "static"
     assert ExperimentConfig().scenario is None  # grid: the lidar option stays unset
+
+
+def test_frontier_presets_rerun_the_recorded_runs():
+    """grid20 and lidar8 are the settings of the run folders whose figures results/README.md reports."""
+    root = Path(__file__).resolve().parents[1] / "results"
+    ran = json.loads((root / "lidar-learnability/lidar-static-nenv8-gpu/config.json").read_text())[
+        "experiment"
+    ]
+    lidar8 = ExperimentConfig(preset="lidar8").to_dict()
+    # what the recorded command set only for that run: where it wrote, its time limit, its console, its devices
+    differ = {k for k in lidar8 if lidar8[k] != ran.get(k)}
+    assert differ == {"preset", "time_limit", "out", "run_name", "progress", "devices"}, differ
+
+    sweep = json.loads(
+        (root / "grid-learnability/g20-d0.2-nenv8-buf100k-sync500-eps9995-4M/config.json").read_text()
+    )["args"]
+    g = ExperimentConfig(preset="grid20")
+    assert (g.grid_size, g.density, g.max_steps, g.episodes, g.n_envs) == (
+        sweep["size"], (float(sweep["densities"]),), sweep["max_steps"], sweep["episodes"], sweep["n_envs"],
+    )  # fmt: skip
+    assert (g.buffer, g.target_update, g.eps_decay, g.learning_starts, g.chunk_steps, g.batch_size) == (
+        sweep["buffer"], sweep["target_update"], sweep["eps_decay"], sweep["learning_starts"], sweep["chunk"],
+        sweep["batch_size"],
+    )  # fmt: skip
+    assert (
+        g.egocentric == (True,) and sweep["egocentric"] == "1" and g.reward_modes == (sweep["reward_modes"],)
+    )
+    assert g.lr == (float(sweep["lrs"]),) and g.eval_episodes == sweep["eval_episodes"]
 
 
 def test_json_and_yaml_round_trip(tmp_path):
