@@ -53,6 +53,7 @@ DEFAULTS: dict[str, Any] = dict(
     loss=("squared",),
     target_update=100,
     eps_decay=0.995,
+    env_steps=None,
     time_limit=None,
     eval_budgets=None,
     out="results",
@@ -294,6 +295,16 @@ SPECS: dict[str, Spec] = dict(
     seeds=Spec(int, "seeds per (sweep point, variant, reward mode)", lo=1),
     seed_start=Spec(int, "first seed", lo=0, hi=1_000_000_000),
     episodes=Spec(int, "training episodes per agent", lo=1),
+    env_steps=Spec(
+        int,
+        "also stop each agent once it has taken this many env steps (--n-envs per vectorized step; checked "
+        "every step, the episode under way is not recorded): a budget equal for every agent, whatever its "
+        "episodes' lengths; the paper's protocol counts episodes only",
+        lo=1,
+        hi=2**31 - 1,
+        nullable=True,
+        none="no cap",
+    ),
     max_steps=Spec(int, "max steps per episode", lo=1, hi=1_000_000),
     grid_size=Spec(int, "grid side length (--env grid only)", lo=5, hi=32, nullable=True),
     density=Spec(
@@ -361,7 +372,8 @@ SPECS: dict[str, Spec] = dict(
     tensorboard=Spec(bool, "write TensorBoard event files under <run>/tb (episodes.csv is always written)"),
     checkpoint_seconds=Spec(
         float,
-        "save a checkpoint after a chunk once this many seconds passed since the last (0 = every chunk)",
+        "save a checkpoint and rewrite metrics.npz after a chunk once this many seconds passed since the last "
+        "(0 = every chunk; episodes.csv gets every chunk's episodes)",
         lo=0.0,
     ),
     keep_checkpoints=Spec(
@@ -395,6 +407,7 @@ class ExperimentConfig:
     seeds: int | None = None
     seed_start: int | None = None
     episodes: int | None = None
+    env_steps: int | None = None
     max_steps: int | None = None
     grid_size: int | None = None
     density: tuple[float, ...] | None = None
@@ -477,15 +490,19 @@ class ExperimentConfig:
             )
         # An agent stores at most this many transitions; a larger learning_starts would train nothing.
         most = (self.episodes + self.n_envs - 1) * self.max_steps
+        bound = "(--episodes + --n-envs - 1) x --max-steps"
+        if self.env_steps is not None and self.env_steps + self.n_envs - 1 < most:
+            # the cap ends an agent at the first vectorized step that reaches it
+            most, bound = self.env_steps + self.n_envs - 1, "--env-steps + --n-envs - 1"
         if self.learning_starts > most:
             e.append(
                 f"--learning-starts={self.learning_starts}: more than the {most} transitions an agent can "
-                "store ((--episodes + --n-envs - 1) x --max-steps), so no update would ever run"
+                f"store ({bound}), so no update would ever run"
             )
         if self.eval_budgets is not None and max(self.eval_budgets) > most:
             e.append(
                 f"--eval-budgets={_show(self.eval_budgets)}: {max(self.eval_budgets)} is more than the {most} "
-                "env steps an agent can take ((--episodes + --n-envs - 1) x --max-steps)"
+                f"env steps an agent can take ({bound})"
             )
         if self.run_name is not None:
             p = Path(self.run_name)

@@ -225,6 +225,7 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
     env, agents = build_agents(config, labels)
     train_config = trainer.TrainConfig(
         n_episodes=config.episodes,
+        max_env_steps=config.env_steps,
         batch_size=config.batch_size,
         buffer_capacity=config.buffer,
         learning_starts=config.learning_starts,
@@ -280,6 +281,8 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
                 raise RunError(f"--resume: {e}") from None
             n_chunks, earlier_seconds = int(extra["n_chunks"]), float(extra["train_seconds"])
         max_chunks = -(-config.episodes * config.max_steps // (config.chunk_steps * config.n_envs)) + 1
+        if config.env_steps is not None:
+            max_chunks = min(max_chunks, -(-trainer.step_cap(train_config) // config.chunk_steps) + 1)
 
         def host_metrics(st):
             return sharding.unpad(sharding.to_host(st.metrics), n_real)
@@ -338,13 +341,15 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
                 bar.n = int(episodes[:n_real].sum())
                 bar.set_postfix(success=f"{recent[-50 * len(labels) :].mean() if recent.size else 0:.2f}")
                 bar.refresh()
-            # Process 0's clock decides, so every process joins the checkpoint's gather.
+            # Process 0's clock decides, so every process joins the checkpoint's gather. metrics.npz is
+            # rewritten with it, not every chunk: compressing a few hundred agents' per-episode records takes
+            # seconds, and episodes.csv already gets every episode at every chunk.
             if sharding.agree(time.time() - last_ckpt >= config.checkpoint_seconds):
                 ckpts.save(
                     n_chunks, state, dict(n_chunks=n_chunks, train_seconds=earlier_seconds + time.time() - t0)
                 )
                 last_ckpt = time.time()
-            save_metrics(m)
+                save_metrics(m)
             if log is not None:
                 log.write(m)
             evaluate_budgets(state)

@@ -30,6 +30,9 @@ class TrainConfig:
 
     n_episodes: int = 1000
     """Episodes per agent (Table 2: 1,000). An agent that has finished them stops learning."""
+    max_env_steps: int | None = None
+    """Env steps per agent (n_envs per vectorized step) after which it stops learning and recording, whatever
+    its episode count; None: episodes only (the paper). The episode under way at the cap is not recorded."""
     batch_size: int = 64
     """Mini-batch size B (Table 2: 64)."""
     buffer_capacity: int = 10_000
@@ -56,6 +59,10 @@ class TrainConfig:
 
     def __post_init__(self):
         _check_int("n_episodes", self.n_episodes, 1)
+        if self.max_env_steps is not None:
+            _check_int("max_env_steps", self.max_env_steps, 1)
+            if self.max_env_steps > 2**31 - 1:  # step counters are int32
+                raise ValueError(f"max_env_steps={self.max_env_steps} must be <= 2**31 - 1")
         _check_int("batch_size", self.batch_size, 1)
         _check_int("buffer_capacity", self.buffer_capacity, self.batch_size, "batch_size")
         _check_int("learning_starts", self.learning_starts, self.batch_size, "batch_size")
@@ -324,7 +331,7 @@ def make_train(
 
     def step(s: AgentState, hp: HParams) -> AgentState:
         key, k_rand, k_explore, k_env, k_learn = jax.random.split(s.key, 5)
-        active = (s.episode < config.n_episodes) & ~s.nonfinite
+        active = (s.episode < config.n_episodes) & ~s.nonfinite & (s.step < step_cap(config))
         eps = epsilon_at(s.episode, config)
         # 1. epsilon-greedy action
         q = q_apply(s.params, s.obs)  # [n_envs, A]
@@ -407,21 +414,32 @@ def make_train(
         return s
 
     def train(hp: HParams, key: jax.Array) -> AgentState:
-        """The whole run in one program: chunks until every episode is done (or the step cap is hit)."""
-        cap = config.n_episodes * jnp.asarray(hp.env.max_steps, jnp.int32)
+        """The whole run in one program: chunks until the agent is done (`is_done`)."""
 
         def cond(s):
-            return (s.episode < config.n_episodes) & ~s.nonfinite & (s.step < cap)
+            return ~is_done(s, hp, config)
 
         return jax.lax.while_loop(cond, lambda s: run_chunk(s, hp), init(hp, key))
 
     return Trainer(init, run_chunk, train, network, optimizer, config)
 
 
+def step_cap(config: TrainConfig) -> int:
+    """Vectorized steps an agent may take under `config.max_env_steps` (the first that reaches it counts)."""
+    if config.max_env_steps is None:
+        return 2**31 - 1
+    return -(-config.max_env_steps // config.n_envs)
+
+
 def is_done(state: AgentState, hp: HParams, config: TrainConfig) -> jax.Array:
-    """Whether each agent has finished (all episodes, a non-finite value, or the step cap)."""
+    """Whether each agent has finished (all episodes, a non-finite value, the env-step budget, or the step cap)."""
     cap = config.n_episodes * jnp.asarray(hp.env.max_steps, jnp.int32)
-    return (state.episode >= config.n_episodes) | state.nonfinite | (state.step >= cap)
+    return (
+        (state.episode >= config.n_episodes)
+        | state.nonfinite
+        | (state.step >= cap)
+        | (state.step >= step_cap(config))
+    )
 
 
 def greedy_action(network, params, obs) -> jax.Array:

@@ -51,6 +51,18 @@ def test_tiny_sweep_from_python(tmp_path):
     assert again == result.config.replace(run_name=None)
 
 
+def test_env_step_budget_run_stops_every_agent_there(tmp_path):
+    config = ExperimentConfig(**{**TINY, "episodes": 500}, env_steps=130, out=str(tmp_path), run_name="cap")
+    result = experiment.run(config)
+    cfg = json.loads((result.run_dir / "config.json").read_text())
+    assert cfg["train_config"]["max_env_steps"] == 130 and cfg["experiment"]["env_steps"] == 130
+    assert cfg["chunks"] == 6 and "cut_short" not in cfg  # 130 steps need 6 chunks of 25
+    m = np.load(result.run_dir / "metrics.npz")
+    steps = np.where(m["written"], m["env_steps"], 0)
+    assert 0 < steps.max() <= 130 and not m["written"].all()
+    assert all(r["episodes"] == m["written"][i].sum() for i, r in enumerate(result.agents))
+
+
 def test_sweep_resolves_to_16_labelled_agents_in_one_program():
     config, _, _ = cli.parse(
         ["--lr", "1e-3,3e-4", "--gamma", "0.99,0.95", "--variants", "dqn,ss_per", "--seeds", "2"]
@@ -169,6 +181,8 @@ def test_print_config_is_a_valid_config_file(tmp_path):
         (dict(theta_max=200.0), "--theta-max"),
         (dict(keep_checkpoints=-1), "--keep-checkpoints"),
         (dict(preset="huge"), "--preset"),
+        (dict(env_steps=0), "--env-steps"),
+        (dict(env_steps=100, n_envs=4, eval_budgets=(200,)), "--eval-budgets"),
     ],
 )
 def test_bad_config_names_the_flag(kwargs, flag):

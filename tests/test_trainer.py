@@ -148,6 +148,35 @@ def test_finished_agents_stop_learning(chunk, batch_run):
     assert int(s2.n_updates[j]) > before_updates[j], "the unfinished agent keeps learning"
 
 
+def test_env_step_budget_stops_every_agent_at_the_same_step():
+    """max_env_steps ends learning and recording at the first vectorized step that reaches it, for agents
+    whose episodes differ in length (shaped and sparse), and `train` stops there too."""
+    cfg = tiny.config(n_envs=2, chunk_steps=25, max_env_steps=101, n_episodes=10_000)
+    assert trainer.step_cap(cfg) == 51  # ceil(101 / 2)
+    t = trainer.make_train(ENV, cfg, _hp().env)
+    hps = trainer.stack([_hp("ss_per", "shaped"), _hp("dqn", "sparse")])
+    keys = jnp.stack([jax.random.key(0), jax.random.key(1)])
+    s = jax.jit(jax.vmap(t.init))(hps, keys)
+    chunk2 = jax.jit(jax.vmap(t.run_chunk))
+    s = chunk2(s, hps)
+    assert not np.asarray(trainer.is_done(s, hps, cfg)).any()
+    s = chunk2(chunk2(s, hps), hps)  # 75 vectorized steps: past the cap
+    assert np.asarray(trainer.is_done(s, hps, cfg)).all()
+    updates, episodes = np.asarray(s.n_updates), np.asarray(s.episode)
+    assert (updates > 0).all()
+    m = s.metrics
+    recorded = np.where(np.asarray(m.written), np.asarray(m.env_steps), 0)
+    assert recorded.max() <= 51 * 2, "no episode ends after the cap"
+    s = chunk2(s, hps)  # a capped agent no longer learns or records
+    np.testing.assert_array_equal(np.asarray(s.n_updates), updates)
+    np.testing.assert_array_equal(np.asarray(s.episode), episodes)
+    whole = jax.jit(jax.vmap(t.train))(hps, keys)
+    np.testing.assert_array_equal(np.asarray(whole.step), [75, 75])  # 3 chunks of 25: the first past 51
+    np.testing.assert_array_equal(np.asarray(whole.n_updates), updates)
+    with pytest.raises(ValueError, match="max_env_steps"):
+        tiny.config(max_env_steps=0)
+
+
 def test_one_xla_program_without_host_callbacks(tr):
     hp = _hp()
     s = jax.jit(tr.init)(hp, jax.random.key(0))
