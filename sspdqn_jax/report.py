@@ -327,6 +327,11 @@ def table_markdown(summary: dict, config: dict) -> str:
             f"{cut['episodes_max']} of {config['train_config']['n_episodes']} episodes; evaluated as they were.**",
             "",
         ]
+    cap = ((config or {}).get("train_config") or {}).get("max_env_steps")
+    if cap:
+        eps = [a["episodes"] for a in summary.get("per_agent", []) if "episodes" in a]
+        span = f"; they completed {min(eps)}-{max(eps)} episodes in it" if eps else ""
+        lines += [f"Budget: {cap} env steps per agent (--env-steps), the same for every agent{span}.", ""]
     lines.append("Mean ± std over seeds (n in the seeds column). Convergence: docs/paper-notes.md.")
     lines.append("")
     keys = summary.get("sweep", [])

@@ -61,6 +61,7 @@ def test_env_step_budget_run_stops_every_agent_there(tmp_path):
     steps = np.where(m["written"], m["env_steps"], 0)
     assert 0 < steps.max() <= 130 and not m["written"].all()
     assert all(r["episodes"] == m["written"][i].sum() for i, r in enumerate(result.agents))
+    assert "Budget: 130 env steps per agent" in (result.run_dir / "table.md").read_text()
 
 
 def test_sweep_resolves_to_16_labelled_agents_in_one_program():
