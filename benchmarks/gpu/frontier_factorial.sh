@@ -18,12 +18,13 @@ BUDGETS=${BUDGETS:-100000,250000}
 CHUNK=${CHUNK:-2500}
 TRAIN_SECONDS=${TRAIN_SECONDS:-400}
 SEEDS=${SEEDS:-20}
+REWARDS=${REWARDS:-sparse,shaped}
 NAME=${NAME:-$PRESET-factorial-${SEEDS}seeds}
 R=${RUNS:-/tmp/runs}
 mkdir -p "$R" "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/$NAME.log"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$OUT/$NAME.log" 2>&1
-common=(--preset "$PRESET" --seeds "$SEEDS" --reward-modes sparse,shaped --env-steps "$ENV_STEPS"
+common=(--preset "$PRESET" --seeds "$SEEDS" --reward-modes "$REWARDS" --env-steps "$ENV_STEPS"
   --episodes "$EPISODES" --eval-budgets "$BUDGETS" --chunk-steps "$CHUNK" --time-limit "$TRAIN_SECONDS"
   --checkpoint-seconds 100000 --out "$R" --no-progress --no-tensorboard --no-compile-cache)
 log "$NAME: ${common[*]}"
