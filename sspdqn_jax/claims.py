@@ -13,7 +13,8 @@ separate the schemes either way).
 
 Comparisons: the same reward for all four schemes (sparse; shaped), and the paper's assignment (baselines
 sparse, SS-PER-DQN shaped). Agents that never meet the convergence rule count as converging at the last
-episode (censored at the budget, so a scheme that never converges cannot win that claim). Path length is the
+episode (censored at the budget, so a scheme that never converges cannot win that claim); under an env-step
+budget (`--env-steps`) convergence is counted in env steps, censored at that budget. Path length is the
 mean over an agent's successful test episodes; agents with none are left out of that claim. A run folder
 trained with `--is-weights global` contributes its SS-PER agents as `ss_per+global-is`, and every claim is
 checked a second time with that variant in SS-PER-DQN's place; so does a run that sweeps `--is-weights
@@ -70,12 +71,19 @@ COMPARISONS = {
 
 
 def claim_values(rows: list[dict], metric: str) -> np.ndarray:
-    """Per-agent values of `metric`, with non-converged agents censored at their episode count."""
+    """Per-agent values of `metric`, with non-converged agents censored at their budget. Convergence is the
+    episode index under an episode budget (the paper's); under an env-step budget (`env_step_budget` in the
+    row) it is the env steps taken at convergence, censored at that budget, since the agents' episode counts
+    differ (an agent that fails in long episodes completes few of them and would look fastest)."""
     out = []
     for r in rows:
-        v = r.get(metric, np.nan)
-        if metric == "convergence_episode" and not np.isfinite(v):
-            v = float(r.get("episodes", np.nan))
+        if metric == "convergence_episode" and r.get("env_step_budget"):
+            v = r.get("convergence_env_steps", np.nan)
+            v = float(r["env_step_budget"]) if not np.isfinite(v) else float(v)
+        else:
+            v = r.get(metric, np.nan)
+            if metric == "convergence_episode" and not np.isfinite(v):
+                v = float(r.get("episodes", np.nan))
         out.append(v)
     v = np.asarray(out, np.float64)
     return v[np.isfinite(v)]
@@ -327,6 +335,12 @@ def main(argv=None) -> None:
         if keys is not None and k != keys:
             p.error(f"{d} sweeps {k}, the first folder sweeps {keys}: pool only runs of one sweep")
         rows, keys = rows + [dict(x, run_dir=str(d)) for x in r], k
+    budgets = {x.get("env_step_budget") for x in rows}
+    if len(budgets) > 1:
+        p.error(
+            f"the folders have different budgets ({', '.join(sorted(map(str, budgets)))} env steps; None: "
+            "episodes): pool only runs of one budget, so convergence has one unit"
+        )
     rows, repeated = first_of_each_agent(rows, keys)
     if repeated and not a.first_wins:
         x = repeated[0]
@@ -345,6 +359,11 @@ def main(argv=None) -> None:
     note = (
         [f"\n{len(repeated)} agents left out: given by an earlier folder (--first-wins)."] if repeated else []
     )
+    if budgets != {None}:
+        note.append(
+            f"\nBudget: {budgets.pop()} env steps per agent (--env-steps): convergence is in env steps (taken at "
+            "the convergence episode; an agent that never converges counts at the budget), not episodes."
+        )
     text = "\n".join(
         ["# The paper's claims on " + ", ".join(a.run_dirs), *note, *claims_markdown(records, keys)]
     )

@@ -70,16 +70,24 @@ def run_is_weights(config: dict) -> str | None:
 
 def per_agent_stats(run: dict) -> list[dict]:
     m, evals = run["metrics"], run["evals"]
+    budget = (run["config"].get("train_config") or {}).get("max_env_steps")
     out = []
     for i, a in enumerate(run["agents"]):
         written = m["written"][i].astype(bool)
         ret = m["ret"][i][written]
         row = dict(a)
         row["episodes"] = int(written.sum())
+        if budget:
+            row["env_step_budget"] = int(budget)
         if "env_steps" in m and written.any():
             row["env_steps"] = int(m["env_steps"][i][written][-1])
         if len(ret):
             row["convergence_episode"] = ev.convergence_episode(ret)
+            if "env_steps" in m and np.isfinite(row["convergence_episode"]):
+                # the env steps an agent had taken when it converged: under an env-step budget its episodes
+                # are of any length, so their count is no common clock
+                at = int(row["convergence_episode"]) - 1
+                row["convergence_env_steps"] = int(m["env_steps"][i][written][at])
             row["slope_early"], row["slope_late"] = ev.phase_slopes(ret)
             tail = max(1, len(ret) // 10)
             row["final_return"] = float(ret[-tail:].mean())

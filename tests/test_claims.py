@@ -73,6 +73,30 @@ def test_lower_is_better_and_non_convergence_is_censored_at_the_budget():
     assert rec["schemes"]["dqn"]["mean"] == 1000.0  # never converged: the last episode
 
 
+def test_under_an_env_step_budget_convergence_is_counted_in_env_steps():
+    """An agent that fails in long episodes completes few of them: by episode count it would converge first.
+    Under an env-step budget the claim reads env steps, and non-converged agents count at the budget."""
+    rows = []
+    for v, episodes, steps in (("ss_per", 300, None), ("ss", 900, 60_000), ("per", 1000, 70_000),
+                               ("dqn", 1100, 80_000)):  # fmt: skip
+        for s in range(20):
+            conv = (
+                dict(convergence_episode=float("nan"))
+                if steps is None
+                else dict(convergence_episode=float(episodes - 50 + s), convergence_env_steps=steps + 100 * s)
+            )
+            rows.append(dict(variant=v, reward_mode="shaped", seed=s, episodes=episodes,
+                             env_step_budget=100_000, **conv))  # fmt: skip
+    np.testing.assert_array_equal(claims.claim_values(rows[:2], "convergence_episode"), [100_000, 100_000])
+    recs = claims.check_claims(rows)
+    (rec,) = [r for r in recs if r["claim"] == "convergence ordering" and r["comparison"] == "shaped"]
+    assert rec["verdict"] == "does not hold" and rec["pairs"][0]["outcome"] == "reversed"
+    without = [{k: x for k, x in r.items() if k != "env_step_budget"} for r in rows]
+    (rec,) = [r for r in claims.check_claims(without) if r["claim"] == "convergence ordering"
+              and r["comparison"] == "shaped"]  # fmt: skip
+    assert rec["pairs"][0]["outcome"] == "as claimed", "by episodes the failing scheme looks fastest"
+
+
 def test_global_is_runs_are_checked_in_ss_per_s_place():
     rows = rows_with(dict(zip(ORDER, (0.5, 0.8, 0.7, 0.6), strict=True)))
     rows += rows_with({claims.GLOBAL_IS: 0.95}, seed=1)
