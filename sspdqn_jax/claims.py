@@ -14,7 +14,8 @@ separate the schemes either way).
 Comparisons: the same reward for all four schemes (sparse; shaped), and the paper's assignment (baselines
 sparse, SS-PER-DQN shaped). Agents that never meet the convergence rule count as converging at the last
 episode (censored at the budget, so a scheme that never converges cannot win that claim); under an env-step
-budget (`--env-steps`) convergence is counted in env steps, censored at that budget. Path length is the
+budget (`--env-steps`) convergence is counted in env steps, censored at that budget, and the early slope is
+taken against env steps over the budget's first 40% (episode counts differ by agent there). Path length is the
 mean over an agent's successful test episodes; agents with none are left out of that claim. A run folder
 trained with `--is-weights global` contributes its SS-PER agents as `ss_per+global-is`, and every claim is
 checked a second time with that variant in SS-PER-DQN's place; so does a run that sweeps `--is-weights
@@ -73,13 +74,16 @@ COMPARISONS = {
 def claim_values(rows: list[dict], metric: str) -> np.ndarray:
     """Per-agent values of `metric`, with non-converged agents censored at their budget. Convergence is the
     episode index under an episode budget (the paper's); under an env-step budget (`env_step_budget` in the
-    row) it is the env steps taken at convergence, censored at that budget, since the agents' episode counts
-    differ (an agent that fails in long episodes completes few of them and would look fastest)."""
+    row) it is the env steps taken at convergence, censored at that budget, and the early slope is per 1,000
+    env steps over the budget's first 40%, since the agents' episode counts differ (an agent that fails in
+    long episodes completes few of them and would look fastest, and steepest per episode)."""
     out = []
     for r in rows:
         if metric == "convergence_episode" and r.get("env_step_budget"):
             v = r.get("convergence_env_steps", np.nan)
             v = float(r["env_step_budget"]) if not np.isfinite(v) else float(v)
+        elif metric == "slope_early" and r.get("env_step_budget"):
+            v = r.get("slope_early_env_steps", np.nan)  # per 1,000 env steps, over the budget's first 40%
         else:
             v = r.get(metric, np.nan)
             if metric == "convergence_episode" and not np.isfinite(v):
@@ -362,7 +366,8 @@ def main(argv=None) -> None:
     if budgets != {None}:
         note.append(
             f"\nBudget: {budgets.pop()} env steps per agent (--env-steps): convergence is in env steps (taken at "
-            "the convergence episode; an agent that never converges counts at the budget), not episodes."
+            "the convergence episode; an agent that never converges counts at the budget), not episodes, and "
+            "the early slope is the return's slope per 1,000 env steps over the budget's first 40%."
         )
     text = "\n".join(
         ["# The paper's claims on " + ", ".join(a.run_dirs), *note, *claims_markdown(records, keys)]

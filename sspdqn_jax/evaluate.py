@@ -207,6 +207,22 @@ def phase_slopes(returns: Sequence[float], split: float = 0.4) -> tuple[float, f
     return reward_slope(returns, 0, cut), reward_slope(returns, cut, n)
 
 
+def step_phase_slopes(
+    returns: Sequence[float], env_steps: Sequence[float], budget: int, split: float = 0.4
+) -> tuple[float, float]:
+    """Early and late reward slopes against env steps (reward units per 1,000 env steps) under an env-step
+    budget: episodes ending in the first `split` of the budget, then the rest. Episodes are of any length
+    there, so a slope per episode would be steeper for an agent that completes fewer of them."""
+    y = np.asarray(returns, np.float64)
+    x = np.asarray(env_steps, np.float64) / 1000.0
+    early = x <= split * budget / 1000.0
+
+    def slope(m):
+        return float(np.polyfit(x[m], y[m], 1)[0]) if m.sum() >= 2 and np.ptp(x[m]) > 0 else float("nan")
+
+    return slope(early), slope(~early)
+
+
 def welch_t(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
     """Welch's two-tailed t-test (unequal variances): (t, p). NaN when either side has < 2 finite values."""
     a = np.asarray(a, np.float64)

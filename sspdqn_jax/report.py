@@ -89,6 +89,11 @@ def per_agent_stats(run: dict) -> list[dict]:
                 at = int(row["convergence_episode"]) - 1
                 row["convergence_env_steps"] = int(m["env_steps"][i][written][at])
             row["slope_early"], row["slope_late"] = ev.phase_slopes(ret)
+            if budget and "env_steps" in m:
+                steps = m["env_steps"][i][written]
+                row["slope_early_env_steps"], row["slope_late_env_steps"] = ev.step_phase_slopes(
+                    ret, steps, budget
+                )
             tail = max(1, len(ret) // 10)
             row["final_return"] = float(ret[-tail:].mean())
             row["train_success_final"] = float(m["success"][i][written][-tail:].mean())

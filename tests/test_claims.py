@@ -95,6 +95,8 @@ def test_under_an_env_step_budget_convergence_is_counted_in_env_steps():
     (rec,) = [r for r in claims.check_claims(without) if r["claim"] == "convergence ordering"
               and r["comparison"] == "shaped"]  # fmt: skip
     assert rec["pairs"][0]["outcome"] == "as claimed", "by episodes the failing scheme looks fastest"
+    budgeted = [dict(r, slope_early=1.0 / r["episodes"], slope_early_env_steps=0.5) for r in rows]
+    np.testing.assert_array_equal(claims.claim_values(budgeted[:2], "slope_early"), [0.5, 0.5])
 
 
 def test_global_is_runs_are_checked_in_ss_per_s_place():

@@ -54,3 +54,14 @@ def test_summarize_eval():
     assert s["path_length"] == 15.0
     assert s["path_ratio"] == pytest.approx(1.5)
     assert s["spl"] == pytest.approx((1.0 + 0.5) / 4)
+
+
+def test_step_phase_slopes_are_per_thousand_env_steps_over_the_budget_s_first_40_percent():
+    steps = np.arange(1, 101) * 100.0  # an episode ends every 100 env steps; budget 10,000
+    ret = np.where(steps <= 4000, 0.002 * steps, 8.0)  # 2 per 1,000 env steps, then flat
+    early, late = ev.step_phase_slopes(ret, steps, budget=10_000)
+    assert early == pytest.approx(2.0) and late == pytest.approx(0.0, abs=1e-9)
+    # the same curve in fewer, longer episodes has the same slope against env steps
+    early_long, _ = ev.step_phase_slopes(ret[1::2], steps[1::2], budget=10_000)
+    assert early_long == pytest.approx(2.0)
+    assert np.isnan(ev.step_phase_slopes(ret[:1], steps[:1], budget=10_000)[0])
