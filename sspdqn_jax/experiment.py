@@ -27,6 +27,8 @@ from typing import Any
 
 SCHEMA_VERSION = 1
 VARIANTS = ("dqn", "per", "ss", "ss_per")
+IS_FREE_VARIANTS = ("dqn", "ss")
+"""Variants without importance-sampling correction: `--is-weights` does not reach them (`preset_params`)."""
 REWARD_MODES = ("sparse", "shaped")
 PAPER_REWARD = {"dqn": "sparse", "per": "sparse", "ss": "sparse", "ss_per": "shaped"}
 """The paper's assignment (`reward_modes=("paper",)`): baselines sparse, SS-PER-DQN shaped."""
@@ -108,8 +110,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     # hours on a CPU): egocentric, 8 envs per agent, episodes of at most 300 steps, a 100k buffer, target sync
     # every 500 updates, epsilon decay 0.9995 per episode, 100,000 episodes (about 4.4M env steps per agent).
     # On one H200 in 290 s (3 seeds): DQN 81%, SS-PER-DQN 71% (eq. (5)) and 85% (global IS weights) greedy
-    # success; the paper's 94.5% is not reached. DQN ignores the IS axis, so its "global" agents repeat the
-    # "tier" ones. Not the paper's protocol.
+    # success; the paper's 94.5% is not reached. DQN ignores the IS axis, so it is trained at "tier" only (9
+    # agents). Not the paper's protocol.
     "grid20": dict(
         variants=("dqn", "ss_per"),
         reward_modes=("shaped",),
@@ -633,12 +635,17 @@ def load_file(path: str | Path) -> dict:
 
 # --- agents -------------------------------------------------------------------------------------------------
 def agent_labels(config: ExperimentConfig) -> list[dict]:
-    """One label per agent, in program order: swept values (outermost), variant, reward mode, seed."""
+    """One label per agent, in program order: swept values (outermost), variant, reward mode, seed.
+
+    With `is_weights` swept (it then holds "tier"), DQN and SS-DQN (`IS_FREE_VARIANTS`) are trained at "tier"
+    only: at "global" they would be the same agents again, bit for bit."""
     sweep = config.sweep
     labels = []
     for point in itertools.product(*sweep.values()):
         swept = dict(zip(sweep, point, strict=True))
         for v in config.variants:
+            if v in IS_FREE_VARIANTS and swept.get("is_weights", "tier") != "tier":
+                continue
             modes = (PAPER_REWARD[v],) if config.reward_modes == ("paper",) else config.reward_modes
             for m in modes:
                 for s in range(config.seed_start, config.seed_start + config.seeds):

@@ -16,7 +16,7 @@ import numpy as np
 
 from sspdqn_jax import claims
 from sspdqn_jax import evaluate as ev
-from sspdqn_jax.experiment import PAPER_REWARD
+from sspdqn_jax.experiment import IS_FREE_VARIANTS, PAPER_REWARD
 from sspdqn_jax.io import atomic_file, atomic_write_json, atomic_write_text
 
 VARIANT_ORDER = ("ss_per", "per", "ss", "dqn")
@@ -168,6 +168,11 @@ def _vals(rs, key):
     return np.array([r.get(key, np.nan) for r in rs], np.float64)
 
 
+def _same_but_is(a: tuple, b: tuple, keys: list[str]) -> bool:
+    """Whether sweep points `a` and `b` agree on every swept key but is_weights."""
+    return all(x == y for k, x, y in zip(keys, a, b, strict=True) if k != "is_weights")
+
+
 def summarize(rows: list[dict], keys: list[str] = ()) -> dict:
     """Mean and std over seeds per (variant, reward mode, sweep point), Welch's tests at each sweep point."""
     keys = list(keys)
@@ -199,6 +204,16 @@ def summarize(rows: list[dict], keys: list[str] = ()) -> dict:
         ]
         for m_full, m_base, kind in pairs:
             a, b = g.get(("ss_per", m_full, *point)), g.get((base, m_base, *point))
+            if not b and base in IS_FREE_VARIANTS and "is_weights" in keys:
+                # trained once, at is_weights=tier (experiment.agent_labels): the same agents at every value
+                b = next(
+                    (
+                        rs
+                        for k, rs in g.items()
+                        if k[:2] == (base, m_base) and _same_but_is(k[2:], point, keys)
+                    ),
+                    None,
+                )
             if not a or not b:
                 continue
             for key in TESTED:

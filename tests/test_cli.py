@@ -180,6 +180,7 @@ def test_is_weights_global_switches_only_the_is_variants():
 
     modes = {v: int(experiment.preset_params(v, "global").is_mode) for v in replay.PRESETS}
     assert modes == {"dqn": 0, "per": 2, "ss": 0, "ss_per": 2}
+    assert experiment.IS_FREE_VARIANTS == tuple(v for v, m in modes.items() if m == 0)
     assert int(experiment.preset_params("ss_per").is_mode) == replay.IS_MODES["tier"]
     rp, gl = replay.PRESETS["ss_per"], experiment.preset_params("ss_per", "global")
     assert float(gl.beta) == float(rp.beta) and int(gl.ratio_mode) == int(rp.ratio_mode)

@@ -116,3 +116,23 @@ def test_a_run_trained_with_global_is_weights_says_so_in_its_table(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps(dict(experiment=dict(is_weights=["tier"]))))
     report.make_report(tmp_path, figures=False)
     assert "is_weights" not in (tmp_path / "table.md").read_text().split("## Welch")[0]
+
+
+def test_an_is_weights_sweep_trains_the_is_free_baselines_once_and_tests_both_points_against_them():
+    from sspdqn_jax import experiment
+
+    config = experiment.ExperimentConfig(preset="paper", is_weights=("tier", "global"), seeds=2)
+    labels = experiment.agent_labels(config)
+    assert len(labels) == 4 * 2 * 2 + 2 * 2 * 2  # dqn and ss at tier only; per and ss_per at both
+    assert {(a["variant"], a["is_weights"]) for a in labels if a["variant"] in ("dqn", "ss")} == {
+        ("dqn", "tier"),
+        ("ss", "tier"),
+    }
+    rows = [dict(a, success_rate=0.5 + 0.01 * a["seed"]) for a in labels]
+    welch = report.summarize(rows, ["is_weights"])["welch"]
+    tested = {
+        (w["is_weights"], w["baseline"], w["comparison"]) for w in welch if w["metric"] == "success_rate"
+    }
+    for point in ("tier", "global"):
+        assert {(point, b, "same reward") for b in ("dqn", "ss", "per")} <= tested
+        assert (point, "dqn", "paper assignment") in tested

@@ -2,7 +2,7 @@
 # One GPU command (under 10 minutes): the paper's ablation on a frontier protocol (the grid20 or lidar8
 # preset) with an env-step budget equal for every agent: four schemes x {sparse, shaped} x 20 seeds, and
 # SS-PER-DQN with global IS weights beside it, as two programs side by side (one with --is-weights tier,global
-# would train DQN, PER-DQN and SS-DQN twice). Each is cut by --time-limit so that everything is written before
+# would also train PER-DQN at global IS, no claim of the paper: 240 agents instead of 200). Each is cut by --time-limit so that everything is written before
 # the command's limit; a cut program's agents have all taken the same env steps (they step together).
 # Then the per-episode records are slimmed (slim_metrics.py), the claims are checked on both folders, and the
 # folders are packed without checkpoints, policies and episodes.csv, in parts of at most 15 MiB.

@@ -23,9 +23,9 @@ SW=benchmarks/learnability/sweep.py
 if [[ $STAGES == *factorial* ]]; then
   log "factorial (8x8 small protocol, 20 seeds, alone)"
   # the paper's four schemes x {sparse, shaped} x 20 seeds, and SS-PER-DQN with global IS weights beside it, as
-  # two programs: one program with --is-weights tier,global would also train DQN, PER-DQN and SS-DQN twice
-  # (their agents do not depend on the IS choice), 320 agents instead of 200, and on 2026-12-21 an H100 then
-  # finished only 667-850 of the sparse agents' 1,000 episodes in 200 s
+  # two programs: one program with --is-weights tier,global would also train PER-DQN at global IS (240 agents
+  # instead of 200; on 2026-12-21, when it also repeated DQN and SS-DQN there, 320 agents, an H100 finished only
+  # 667-850 of the sparse agents' 1,000 episodes in 200 s)
   common=(--preset small --seeds 20 --eval-episodes 200 --eval-budgets 5000,10000,20000,40000 --out "$R"
     --time-limit "$FACTORIAL_SECONDS" --no-progress --no-compile-cache)
   XLA_PYTHON_CLIENT_PREALLOCATE=false timeout $((FACTORIAL_SECONDS + 120)) python train.py "${common[@]}" \
