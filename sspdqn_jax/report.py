@@ -134,8 +134,13 @@ METRICS = (
     ("final_return", "Final return", 1.0),
     ("slope_early", "Slope early", 1.0),
     ("slope_late", "Slope late", 1.0),
+    ("convergence_env_steps", "Convergence (env steps)", 1.0),
+    ("slope_early_env_steps", "Slope early (per 1k env steps)", 1.0),
 )
 TESTED = ("success_rate", "path_length", "convergence_episode", "final_return")
+BUDGET_METRICS = ("convergence_env_steps", "slope_early_env_steps")
+"""Columns only a run with an env-step budget (`--env-steps`) fills: its agents' episode counts differ, so the
+time-based figures are read against env steps there (docs/paper-notes.md)."""
 
 
 LABEL_KEYS = ("variant", "reward_mode", "seed")
@@ -198,6 +203,8 @@ def summarize(rows: list[dict], keys: list[str] = ()) -> dict:
     # assignment (ss_per shaped vs baselines sparse).
     # At each sweep point separately.
     points = sorted({tuple(k[2:]) for k in g})
+    budgeted = any(r.get("env_step_budget") for r in rows)
+    tested = TESTED + (("convergence_env_steps",) if budgeted else ())
     for point, base in ((pt, b) for pt in points for b in ("per", "ss", "dqn")):
         pairs = [(m, m, "same reward") for m in ("sparse", "shaped")] + [
             ("shaped", "sparse", "paper assignment")
@@ -216,7 +223,7 @@ def summarize(rows: list[dict], keys: list[str] = ()) -> dict:
                 )
             if not a or not b:
                 continue
-            for key in TESTED:
+            for key in tested:
                 t, p = ev.welch_t(_vals(a, key), _vals(b, key))
                 summary["welch"].append(
                     dict(
@@ -363,7 +370,12 @@ def table_markdown(summary: dict, config: dict) -> str:
     lines.append("Mean ± std over seeds (n in the seeds column). Convergence: docs/paper-notes.md.")
     lines.append("")
     keys = summary.get("sweep", [])
-    head = ["Variant", "Reward", *keys, "Seeds"] + [name for _, name, _ in METRICS]
+    shown = [
+        m
+        for m in METRICS
+        if m[0] not in BUDGET_METRICS or any(e[m[0]]["n"] for e in summary["groups"] if m[0] in e)
+    ]
+    head = ["Variant", "Reward", *keys, "Seeds"] + [name for _, name, _ in shown]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "---|" * len(head))
     for e in summary["groups"]:
@@ -371,7 +383,7 @@ def table_markdown(summary: dict, config: dict) -> str:
         cells += [f"{e[k]:g}" if isinstance(e[k], float) else str(e[k]) for k in keys] + [
             str(len(e["seeds"]))
         ]
-        cells += [_fmt(e[key], scale) for key, _, scale in METRICS]
+        cells += [_fmt(e[key], scale) for key, _, scale in shown]
         lines.append("| " + " | ".join(cells) + " |")
     if summary["welch"]:
         lines += ["", "## Welch's two-tailed t-test: SS-PER-DQN vs each baseline", ""]
