@@ -295,10 +295,12 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
         if config.progress and main:
             from tqdm import tqdm
 
+            # under an env-step budget the agents stop at it, not at their episode count: count env steps
+            capped = config.env_steps is not None
             bar = tqdm(
-                total=len(labels) * config.episodes,
-                unit="ep",
-                desc=f"{len(labels)} agents",
+                total=config.env_steps if capped else len(labels) * config.episodes,
+                unit="step" if capped else "ep",
+                desc=f"{len(labels)} agents" + (", env steps each" if capped else ""),
                 dynamic_ncols=True,
             )
         evaluator = greedy_evaluator(config, env, tr, make_evaluate)
@@ -338,7 +340,10 @@ def _run(config: ExperimentConfig, run_dir: Path, resume: bool, stop_after_chunk
             episodes = sharding.to_host(state.episode)  # a collective: every process, bar or not
             if bar is not None:
                 recent = np.asarray(m.success)[np.asarray(m.written)]
-                bar.n = int(episodes[:n_real].sum())
+                if capped:  # the agents step together: chunks x chunk steps x envs each
+                    bar.n = min(n_chunks * config.chunk_steps * config.n_envs, config.env_steps)
+                else:
+                    bar.n = int(episodes[:n_real].sum())
                 bar.set_postfix(success=f"{recent[-50 * len(labels) :].mean() if recent.size else 0:.2f}")
                 bar.refresh()
             # Process 0's clock decides, so every process joins the checkpoint's gather. metrics.npz is
