@@ -83,14 +83,13 @@ def per_agent_stats(run: dict) -> list[dict]:
             row["env_steps"] = int(m["env_steps"][i][written][-1])
         if len(ret):
             row["convergence_episode"] = ev.convergence_episode(ret)
-            if "env_steps" in m and np.isfinite(row["convergence_episode"]):
-                # the env steps an agent had taken when it converged: under an env-step budget its episodes
-                # are of any length, so their count is no common clock
-                at = int(row["convergence_episode"]) - 1
-                row["convergence_env_steps"] = int(m["env_steps"][i][written][at])
             row["slope_early"], row["slope_late"] = ev.phase_slopes(ret)
             if budget and "env_steps" in m:
+                # under an env-step budget episodes are of any length, so their count is no common clock: the
+                # env steps taken at convergence, and the slopes against env steps
                 steps = m["env_steps"][i][written]
+                if np.isfinite(row["convergence_episode"]):
+                    row["convergence_env_steps"] = int(steps[int(row["convergence_episode"]) - 1])
                 row["slope_early_env_steps"], row["slope_late_env_steps"] = ev.step_phase_slopes(
                     ret, steps, budget
                 )

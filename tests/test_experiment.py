@@ -44,7 +44,9 @@ def test_tiny_sweep_from_python(tmp_path):
     assert all(
         r["budget"] <= r["env_steps"] < r["budget"] + 25 and 0 <= r["success_rate"] <= 1 for r in budgets
     )
-    assert "at each training budget" in (result.run_dir / "table.md").read_text()
+    table = (result.run_dir / "table.md").read_text()
+    assert "at each training budget" in table
+    assert "env steps)" not in table and "Budget:" not in table, "no env-step columns without --env-steps"
     assert result.config.devices == 1 and result.config.run_name == "py"
     assert experiment.load_config(result.run_dir) == result.config
     again, _, _ = cli.parse(["--config", str(result.run_dir / "config.json")])  # a run's config runs again

@@ -136,3 +136,19 @@ def test_an_is_weights_sweep_trains_the_is_free_baselines_once_and_tests_both_po
     for point in ("tier", "global"):
         assert {(point, b, "same reward") for b in ("dqn", "ss", "per")} <= tested
         assert (point, "dqn", "paper assignment") in tested
+
+
+def test_env_step_figures_only_under_an_env_step_budget():
+    ret = np.r_[np.zeros(50), np.ones(150)]  # converges early
+    metrics = dict(written=np.ones((1, 200), bool), ret=ret[None], success=np.zeros((1, 200), bool),
+                   env_steps=(np.arange(1, 201) * 10)[None])  # fmt: skip
+    run = dict(agents=[dict(variant="dqn", reward_mode="shaped", seed=0)], metrics=metrics, evals=None,
+               latency={}, config={"train_config": {"max_env_steps": None}})  # fmt: skip
+    (row,) = report.per_agent_stats(run)
+    assert np.isfinite(row["convergence_episode"])
+    assert not {"env_step_budget", "convergence_env_steps", "slope_early_env_steps"} & set(row)
+    run["config"]["train_config"]["max_env_steps"] = 2000
+    (row,) = report.per_agent_stats(run)
+    assert row["env_step_budget"] == 2000
+    assert row["convergence_env_steps"] == 10 * int(row["convergence_episode"])
+    assert np.isfinite(row["slope_early_env_steps"])
