@@ -172,11 +172,6 @@ def _vals(rs, key):
     return np.array([r.get(key, np.nan) for r in rs], np.float64)
 
 
-def _same_but_is(a: tuple, b: tuple, keys: list[str]) -> bool:
-    """Whether sweep points `a` and `b` agree on every swept key but is_weights."""
-    return all(x == y for k, x, y in zip(keys, a, b, strict=True) if k != "is_weights")
-
-
 def summarize(rows: list[dict], keys: list[str] = ()) -> dict:
     """Mean and std over seeds per (variant, reward mode, sweep point), Welch's tests at each sweep point."""
     keys = list(keys)
@@ -210,16 +205,10 @@ def summarize(rows: list[dict], keys: list[str] = ()) -> dict:
         ]
         for m_full, m_base, kind in pairs:
             a, b = g.get(("ss_per", m_full, *point)), g.get((base, m_base, *point))
-            if not b and base in IS_FREE_VARIANTS and "is_weights" in keys:
+            if not b and base in IS_FREE_VARIANTS:
                 # trained once, at is_weights=tier (experiment.agent_labels): the same agents at every value
-                b = next(
-                    (
-                        rs
-                        for k, rs in g.items()
-                        if k[:2] == (base, m_base) and _same_but_is(k[2:], point, keys)
-                    ),
-                    None,
-                )
+                at_tier = ("tier" if k == "is_weights" else x for k, x in zip(keys, point, strict=True))
+                b = g.get((base, m_base, *at_tier))
             if not a or not b:
                 continue
             for key in tested:

@@ -331,7 +331,9 @@ def make_train(
 
     def step(s: AgentState, hp: HParams) -> AgentState:
         key, k_rand, k_explore, k_env, k_learn = jax.random.split(s.key, 5)
-        active = (s.episode < config.n_episodes) & ~s.nonfinite & (s.step < step_cap(config))
+        active = (s.episode < config.n_episodes) & ~s.nonfinite
+        if config.max_env_steps is not None:  # static: no compare in the step without a budget
+            active &= s.step < step_cap(config)
         eps = epsilon_at(s.episode, config)
         # 1. epsilon-greedy action
         q = q_apply(s.params, s.obs)  # [n_envs, A]
@@ -426,20 +428,14 @@ def make_train(
 
 def step_cap(config: TrainConfig) -> int:
     """Vectorized steps an agent may take under `config.max_env_steps` (the first that reaches it counts)."""
-    if config.max_env_steps is None:
-        return 2**31 - 1
     return -(-config.max_env_steps // config.n_envs)
 
 
 def is_done(state: AgentState, hp: HParams, config: TrainConfig) -> jax.Array:
     """Whether each agent has finished (all episodes, a non-finite value, the env-step budget, or the step cap)."""
     cap = config.n_episodes * jnp.asarray(hp.env.max_steps, jnp.int32)
-    return (
-        (state.episode >= config.n_episodes)
-        | state.nonfinite
-        | (state.step >= cap)
-        | (state.step >= step_cap(config))
-    )
+    done = (state.episode >= config.n_episodes) | state.nonfinite | (state.step >= cap)
+    return done if config.max_env_steps is None else done | (state.step >= step_cap(config))
 
 
 def greedy_action(network, params, obs) -> jax.Array:
