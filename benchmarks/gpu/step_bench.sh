@@ -3,7 +3,7 @@
 # the dropped-writes fix, and the precision's effect on grid20's results; packed into $OUT/step.tgz
 # (step_bench.jsonl / .csv, logs, the two run folders). Run from the repo root:
 #   bash benchmarks/gpu/step_bench.sh          # grid20 settings, about 8 minutes on one H100/H200
-#   bash benchmarks/gpu/step_bench.sh lidar    # lidar8 settings (MJX), about 3 minutes, a second call
+#   bash benchmarks/gpu/step_bench.sh lidar    # lidar8 settings (MJX) and its 20-seed precision pair, ~9 min
 #   bash benchmarks/gpu/step_bench.sh left     # the fix's before / after and the 20-seed precision pair, ~8 min
 set -uo pipefail
 export PYTHONUNBUFFERED=1
@@ -25,6 +25,14 @@ if [ "${1:-grid}" = left ]; then
   for p in default bf16; do tail -n 4 $O/prec20-$p.log; rm -rf $O/prec20/g20-$p-20seeds/checkpoints $O/prec20/g20-$p-20seeds/policies; done
 elif [ "${1:-grid}" = lidar ]; then
   run lidar 170 $SB --env lidar --tag base --precisions default,bf16 --points 1x1,200x8,20x8,500x8 --budget-s 150
+  # lidar8's precision pair: 20 seeds x (dqn, ss_per eq. (5)), default and bf16 side by side, shaped reward
+  for p in default bf16; do
+    timeout 330 python train.py --preset lidar8 --precision $p --env-steps 200000 --seeds 20 --variants dqn,ss_per \
+      --is-weights tier --eval-budgets 100000,200000 --chunk-steps 2000 --time-limit 280 --no-progress --no-tensorboard \
+      --no-figures --no-compile-cache --checkpoint-seconds 100000 --out $O/prec20 --run-name l8-$p-20seeds > $O/prec20-l8-$p.log 2>&1 &
+  done
+  wait
+  for p in default bf16; do tail -n 4 $O/prec20-l8-$p.log; done
 else
   # 1. grid20 settings (100k buffer): every point at the default precision (the ones the goals name first),
   #    then bf16 and highest at three
@@ -46,4 +54,7 @@ else
   wait
   for p in default bf16; do tail -n 4 $O/prec-$p.log; rm -rf $O/prec/g20-$p/checkpoints $O/prec/g20-$p/policies; done
 fi
+# a call brings back files under 16 MiB: the run folders keep what the tables read (eval, budgets, summary)
+find $O -path '*/prec*/*' \( -name checkpoints -o -name policies \) -prune -exec rm -rf {} + 2>/dev/null
+find $O -path '*/prec*/*' \( -name metrics.npz -o -name episodes.csv \) -delete 2>/dev/null
 tar czf $OUT/step.tgz -C "$(dirname $O)" "$(basename $O)"; cp $O/step_bench.csv $OUT/ 2>/dev/null
