@@ -17,7 +17,7 @@ if [ "${1:-grid}" = left ]; then
   # 20 seeds (each scheme and precision one program, side by side)
   run ab_select 150 python benchmarks/ab_step_select.py --agents 100 --n-envs 8 --capacity 100000 --steps 50 --rounds 3
   for p in default bf16; do
-    timeout 330 python train.py --preset grid20 --precision $p --env-steps 200000 --seeds 20 --variants dqn,ss_per \
+    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout 330 python train.py --preset grid20 --precision $p --env-steps 200000 --seeds 20 --variants dqn,ss_per \
       --is-weights tier --eval-budgets 100000,200000 --time-limit 280 --no-progress --no-tensorboard --no-figures --no-compile-cache \
       --checkpoint-seconds 100000 --out $O/prec20 --run-name g20-$p-20seeds > $O/prec20-$p.log 2>&1 &
   done
@@ -27,7 +27,7 @@ elif [ "${1:-grid}" = lidar ]; then
   run lidar 170 $SB --env lidar --tag base --precisions default,bf16 --points 1x1,200x8,20x8,500x8 --budget-s 150
   # lidar8's precision pair: 20 seeds x (dqn, ss_per eq. (5)), default and bf16 side by side, shaped reward
   for p in default bf16; do
-    timeout 330 python train.py --preset lidar8 --precision $p --env-steps 200000 --seeds 20 --variants dqn,ss_per \
+    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout 330 python train.py --preset lidar8 --precision $p --env-steps 200000 --seeds 20 --variants dqn,ss_per \
       --is-weights tier --eval-budgets 100000,200000 --chunk-steps 2000 --time-limit 280 --no-progress --no-tensorboard \
       --no-figures --no-compile-cache --checkpoint-seconds 100000 --out $O/prec20 --run-name l8-$p-20seeds > $O/prec20-l8-$p.log 2>&1 &
   done
@@ -47,7 +47,7 @@ else
   # 4. the precision's effect on results: grid20, 10 seeds x (dqn, ss_per eq. (5)), default and bf16 side by
   #    side, every agent evaluated greedily at the same env-step budgets (20 seeds at 300k did not fit 110 s)
   for p in default bf16; do
-    timeout 200 python train.py --preset grid20 --precision $p --env-steps 200000 --seeds 10 --variants dqn,ss_per \
+    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout 200 python train.py --preset grid20 --precision $p --env-steps 200000 --seeds 10 --variants dqn,ss_per \
       --is-weights tier --eval-budgets 100000,200000 --time-limit 150 --no-progress --no-tensorboard --no-figures --no-compile-cache \
       --checkpoint-seconds 100000 --out $O/prec --run-name g20-$p > $O/prec-$p.log 2>&1 &
   done
