@@ -88,6 +88,44 @@ def measure(preset, agents, n_envs, precision, a) -> dict:
     return row
 
 
+def measure_env(preset, agents, n_envs, a) -> dict:
+    """The env step alone at the point (agents x n_envs envs, uniform random actions, auto-reset), timed as the
+    train step is: what share of the step is the env's (the MJX physics and ray casts on the lidar robot, which
+    the step model does not count)."""
+    env, _, hps, _, _ = step_model.step_agents(
+        preset, agents, n_envs, a.capacity, "default", a.steps, a.episodes, a.grid_size
+    )
+    # [agents, n_envs]: each agent's envs share its env params, as in the trainer
+    reset = jax.vmap(jax.vmap(env.reset, in_axes=(0, None)))
+    env_step = jax.vmap(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+
+    params = hps.env
+    if hasattr(env, "refresh_bank"):  # each agent's map bank, as the trainer's init draws it
+        params = jax.vmap(lambda k, p: env.refresh_bank(k, p, new_map=True))(
+            jax.random.split(jax.random.key(2), agents), params
+        )
+    keys = jax.random.split(jax.random.key(1), agents * n_envs).reshape(agents, n_envs)
+    _, states = jax.jit(reset)(keys, params)
+
+    def chunk(states, key):
+        def body(states, k):
+            k_act, k_step = jax.random.split(k)
+            actions = jax.random.randint(k_act, (agents, n_envs), 0, env.num_actions)
+            ks = jax.random.split(k_step, agents * n_envs).reshape(agents, n_envs)
+            return env_step(ks, states, actions, params)[1], None
+
+        return jax.lax.scan(body, states, jax.random.split(key, a.steps))[0]
+
+    compiled = jax.jit(chunk, donate_argnums=0).lower(states, jax.random.key(3)).compile()
+    states = jax.block_until_ready(compiled(states, jax.random.key(4)))
+    walls = []
+    for i in range(a.repeats):
+        t0 = time.perf_counter()
+        states = jax.block_until_ready(compiled(states, jax.random.key(5 + i)))
+        walls.append(time.perf_counter() - t0)
+    return dict(env_us_per_step=statistics.median(walls) / a.steps * 1e6)
+
+
 def write(out: Path, rows: list[dict]) -> None:
     keys = sorted({k for r in rows for k in r})
     with open(out / "step_bench.csv", "w", newline="") as fh:
@@ -109,6 +147,9 @@ def main(argv=None):
     p.add_argument("--budget-s", type=float, default=420.0, help="skip the points left after this")
     p.add_argument("--tag", default="base", help="names this call's rows (e.g. the XLA flags it runs under)")
     p.add_argument("--grid-size", type=int, default=20)
+    p.add_argument(
+        "--env-time", action="store_true", help="also time the env step alone at each point (first precision)"
+    )
     p.add_argument(
         "--smoke", action="store_true", help="tiny sizes (1x1, 2x2; 16 steps; 512 slots) for a CPU"
     )
@@ -147,6 +188,9 @@ def main(argv=None):
             else:
                 try:
                     row.update(measure(preset, agents, n_envs, precision, a))
+                    if a.env_time and precision == a.precisions.split(",")[0]:
+                        row.update(measure_env(preset, agents, n_envs, a))
+                        row["env_share"] = row["env_us_per_step"] / row["us_per_step"]
                 except Exception as e:  # noqa: BLE001 (one point's failure, e.g. out of memory, must not end the run)
                     row["error"] = f"{type(e).__name__}: {str(e).splitlines()[0][:300] if str(e) else ''}"
                     traceback.print_exc()
@@ -157,7 +201,8 @@ def main(argv=None):
             show = {k: row[k] for k in ("tag", "precision", "agents", "n_envs") if k in row}
             show |= {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()
                      if k in ("us_per_step", "agent_updates_per_s", "frac_flops", "frac_bw", "roofline_us",
-                              "measured_over_roofline", "compile_s", "error", "skipped")}  # fmt: skip
+                              "measured_over_roofline", "compile_s", "env_us_per_step", "env_share", "error",
+                              "skipped")}  # fmt: skip
             print(json.dumps(show), f"[{time.perf_counter() - start:.0f} s]", flush=True)
 
 

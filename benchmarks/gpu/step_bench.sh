@@ -5,6 +5,7 @@
 #   bash benchmarks/gpu/step_bench.sh          # grid20 settings, about 8 minutes on one H100/H200
 #   bash benchmarks/gpu/step_bench.sh lidar    # lidar8 settings (MJX) and its 20-seed precision pair, ~9 min
 #   bash benchmarks/gpu/step_bench.sh left     # the fix's before / after and the 20-seed precision pair, ~8 min
+#   bash benchmarks/gpu/step_bench.sh env      # the env step's share of the step (lidar8, MJX wheels; grid20), ~6 min
 set -uo pipefail
 export PYTHONUNBUFFERED=1
 O=${STEP_DIR:-/tmp/step}; mkdir -p $O $OUT  # packed into $OUT/step.tgz at the end (a call brings back <= 8 files)
@@ -23,6 +24,10 @@ if [ "${1:-grid}" = left ]; then
   done
   wait
   for p in default bf16; do tail -n 4 $O/prec20-$p.log; rm -rf $O/prec20/g20-$p-20seeds/checkpoints $O/prec20/g20-$p-20seeds/policies; done
+elif [ "${1:-grid}" = env ]; then
+  # the env step's share of the train step, timed alone beside it at each point (lidar8: MJX; grid20)
+  run lidar_env 250 $SB --env lidar --tag env-share --points 1x1,20x8,200x8,500x8 --env-time --budget-s 200
+  run grid_env 120 $SB --tag env-share --points 1x1,500x8 --env-time --budget-s 90
 elif [ "${1:-grid}" = lidar ]; then
   run lidar 170 $SB --env lidar --tag base --precisions default,bf16 --points 1x1,200x8,20x8,500x8 --budget-s 150
   # lidar8's precision pair: 20 seeds x (dqn, ss_per eq. (5)), default and bf16 side by side, shaped reward
