@@ -43,7 +43,7 @@ def test_the_one_at_a_time_tables_equal_a_fresh_run_of_their_script():
     import sys
 
     script = RESULTS.parent / "scripts" / "learnability" / "one_at_a_time.py"
-    out = subprocess.run([sys.executable, str(script), str(RESULTS / "grid20-one-at-a-time"), "--check"],
+    out = subprocess.run([sys.executable, str(script), str(RESULTS / "grid-learnability" / "grid20-one-at-a-time"), "--check"],
                          capture_output=True, text=True)  # fmt: skip
     assert out.returncode == 0, out.stderr
 

@@ -1,6 +1,6 @@
 """Tables and figure of the 20x20 one-setting-at-a-time map (scripts/gpu/frontier_one_at_a_time.sh's folders).
 
-    python scripts/learnability/one_at_a_time.py results/grid20-one-at-a-time [--check]
+    python scripts/learnability/one_at_a_time.py results/grid-learnability/grid20-one-at-a-time [--check]
 
 Reads each run folder's `budget_evals.json` (greedy success of every agent at every env-step budget it
 reached, the same held-out episodes for all) and writes, next to the folders:
