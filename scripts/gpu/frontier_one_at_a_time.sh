@@ -4,7 +4,8 @@
 # budget (ENV_STEPS) and evaluated greedily along the way (BUDGETS). One setting changed at a time:
 #   Table 2 exactly (one env per agent) -> base: Table 2 with 8 envs per agent (one update per vector step);
 #   base -> base + one of: a 100k buffer, target sync every 500 updates, epsilon decay 0.9995, lr 3e-4, the
-#   Huber loss (lr and loss are traced: base, +lr, +Huber and +both share one program), 3-step returns;
+#   Huber loss (lr and loss are traced: base, +lr, +Huber and +both share one program), 3-step returns (and,
+#   to ask why they fail, 1- and 3-step returns x the turn penalty x the collision penalty in one program);
 #   and the combination: grid20 (8 envs, 100k buffer, sync 500, epsilon 0.9995) x {lr 1e-3, 3e-4} x
 #   {squared, Huber} at BEST_SEEDS seeds.
 # Starting the other changes from 8 envs per agent keeps them at 8x fewer vector steps per env step (one env per
@@ -44,6 +45,11 @@ launch g20-base-buffer100k "${base[@]}" --seeds "$SEEDS" --buffer 100000
 launch g20-base-sync500 "${base[@]}" --seeds "$SEEDS" --target-update 500
 launch g20-base-eps0.9995 "${base[@]}" --seeds "$SEEDS" --eps-decay 0.9995
 launch g20-base-nstep3 "${base[@]}" --seeds "$SEEDS" --n-step 3
+# Why 3-step returns collapse here: they collide (a quarter of the greedy test episodes, against 1% at 1-step).
+# If the behaviour policy's turning costs (lambda2 0.5 a turn) make continuing look worse than a collision's
+# -10, ending the episode becomes the greedy choice; without the turn penalty or with a dearer collision it
+# should not. One program: n-step {1, 3} x lambda2 {0.5, 0} x r_collision {-10, -50}.
+launch g20-base-nstep-reward "${base[@]}" --seeds "$SEEDS" --n-step 1,3 --lambda2 0.5,0 --r-collision -10,-50
 launch g20-grid20-lr-loss --preset grid20 --is-weights tier --seeds "$BEST_SEEDS" --lr 1e-3,3e-4 --loss squared,huber
 wait
 for f in "$R"/*.out; do
