@@ -8,7 +8,9 @@ reached, the same held-out episodes for all) and writes, next to the folders:
   bootstrap CI) and each single change against the arm it starts from, at the largest budget both reached:
   difference of means with a 95% bootstrap CI, Welch's p and Holm's adjusted p over the family of that
   scheme's single changes (and, separately, over the changes made on top of grid20);
-- `budget.png`: greedy success against the budget, one line per arm, a band from the lowest to the highest seed.
+- `budget.png`: greedy success against the budget, one line per arm, a band from the lowest to the highest seed;
+- and, from the program that asks why 3-step returns fail, how its agents' greedy test episodes end (success,
+  collision, the time limit) for each n-step x turn penalty x collision penalty.
 `--check` writes nothing and fails when the committed `one_at_a_time.md` differs from a fresh one.
 """
 
@@ -107,6 +109,47 @@ def epsilon_table(root: Path) -> list[str]:
     for (arm, variant), (_, rates) in rows.items():
         lines.append(
             f"| {arm} | {SHORT_NAMES.get(variant, variant)} | " + " | ".join(f"{r:.1f}" for r in rates) + " |"
+        )
+    return [*lines, ""]
+
+
+# The program that asks why 3-step returns fail (scripts/gpu/frontier_one_at_a_time.sh): the base at n-step x
+# turn penalty x collision penalty; its agents are compared only with each other.
+REWARD_PROGRAM = "g20-base-nstep-reward"
+REWARD_AXES = ("n_step", "lambda2", "r_collision")
+
+
+def outcome_table(root: Path) -> list[str]:
+    """How each agent of REWARD_PROGRAM ends its greedy test episodes at the largest budget: success,
+    collision, or the time limit (the rest), mean ± std over seeds, per scheme and setting."""
+    if not (root / REWARD_PROGRAM / "budget_evals.json").is_file():
+        return []
+    rows = runs.load_budget_evals(root / REWARD_PROGRAM)
+    budget = max(r["budget"] for r in rows)
+    groups = collections.defaultdict(list)
+    for r in rows:
+        if r["budget"] == budget:
+            groups[(r["variant"], *(r[k] for k in REWARD_AXES))].append(r)
+    lines = [
+        f"### Why 3-step returns fail: how greedy test episodes end at {_fmt_budget(budget)} (`{REWARD_PROGRAM}/`, "
+        "one program; %, mean ± std over seeds)",
+        "",
+        "| Scheme | n-step | turn penalty (lambda2) | collision reward | Seeds | success | collision | time limit |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    order = lambda k: (("dqn", "ss_per").index(k[0]) if k[0] in ("dqn", "ss_per") else 9, k[1], -k[2], -k[3])
+    for key in sorted(groups, key=order):
+        agents = groups[key]
+        success = 100.0 * np.array([r["success_rate"] for r in agents])
+        collision = 100.0 * np.array([r["collision_rate"] for r in agents])
+        cells = [
+            f"{x.mean():.1f} ± {x.std(ddof=1):.1f}" for x in (success, collision, 100.0 - success - collision)
+        ]
+        variant, n, lam, r_col = key
+        lines.append(
+            f"| {SHORT_NAMES.get(variant, variant)} | {n} | {lam:g} | {r_col:g} | {len(agents)} | "
+            + " | ".join(cells)
+            + " |"
         )
     return [*lines, ""]
 
@@ -215,7 +258,7 @@ def main(argv=None) -> int:
         data = load(a.root)
         if not data:
             p.exit(2, f"{p.prog}: error: {a.root}: no run folder of the map (budget_evals.json) found\n")
-        text = tables(data) + "\n".join(epsilon_table(a.root))
+        text = tables(data) + "\n".join(epsilon_table(a.root) + outcome_table(a.root))
     except (runs.ReportError, KeyError) as e:  # a missing or damaged folder: one line naming it
         p.exit(2, f"{p.prog}: error: {a.root}: {e}\n")
     target = a.root / "one_at_a_time.md"
