@@ -9,6 +9,7 @@ SIGTERM, exit code 130 or 143 with a line saying how to resume.
 
 import argparse
 import os
+import re
 import signal
 import sys
 from pathlib import Path
@@ -31,9 +32,37 @@ flag below states its allowed range and its value in each preset. The persistent
 (--no-compile-cache) makes a second run of the same shapes skip compiling. docs/experiments.md."""
 
 
+# A value that starts with a minus sign ("-10", "-1e-3", a sweep list "-10,-50"). argparse takes only a bare
+# negative number for a value and reads "-10,-50" as an unknown flag; such a token after a flag is its value.
+_NEGATIVE_VALUE = re.compile(r"^-\.?\d[^=\s]*$")
+
+
+def attach_negative_values(args: list[str]) -> list[str]:
+    """`--flag -10,-50` as `--flag=-10,-50`, so that a list of negative values reaches its flag."""
+    out, i = [], 0
+    while i < len(args):
+        token = args[i]
+        if (
+            token.startswith("--")
+            and "=" not in token
+            and i + 1 < len(args)
+            and _NEGATIVE_VALUE.match(args[i + 1])
+        ):
+            out.append(f"{token}={args[i + 1]}")
+            i += 2
+        else:
+            out.append(token)
+            i += 1
+    return out
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, not argparse's usage block
         raise ConfigError(message)
+
+    def parse_known_args(self, args=None, namespace=None):
+        args = sys.argv[1:] if args is None else list(args)
+        return super().parse_known_args(attach_negative_values(args), namespace)
 
 
 def _preset_values(name: str) -> str:

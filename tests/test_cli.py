@@ -17,6 +17,7 @@ import train
 from sspdqn_jax import api, cli
 from sspdqn_jax.agents import build
 from sspdqn_jax.config import experiment
+from sspdqn_jax.config.experiment import ConfigError
 from sspdqn_jax.run import runner
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -288,3 +289,22 @@ def test_a_closed_stdout_ends_quietly():
     os.close(w)
     assert p.returncode == 141, p.stderr
     assert "Traceback" not in p.stderr, p.stderr
+
+
+@pytest.mark.parametrize(
+    "argv, want",
+    [
+        (["--r-collision", "-10,-50"], (-10.0, -50.0)),  # a sweep list of negative values
+        (["--r-collision", "-10"], (-10.0,)),
+        (["--r-collision=-1e1,-50"], (-10.0, -50.0)),
+        (["--r-collision", "-10,5"], (-10.0, 5.0)),
+    ],
+)
+def test_negative_values_reach_their_flag(argv, want):
+    config, _, _ = cli.parse(argv)
+    assert config.r_collision == want
+
+
+def test_an_unknown_flag_is_still_an_error():
+    with pytest.raises(ConfigError, match="unrecognized"):
+        cli.parse(["--r-collision", "-10", "--no-such-flag"])
