@@ -50,6 +50,9 @@ launch g20-base-nstep3 "${base[@]}" --seeds "$SEEDS" --n-step 3
 # -10, ending the episode becomes the greedy choice; without the turn penalty or with a dearer collision it
 # should not. One program: n-step {1, 3} x lambda2 {0.5, 0} x r_collision {-10, -50}.
 launch g20-base-nstep-reward "${base[@]}" --seeds "$SEEDS" --n-step 1,3 --lambda2 0.5,0 --r-collision=-10,-50
+# 3-step returns on the combination itself (grid20: 100k buffer, sync 500, epsilon 0.9995), 1- and 3-step in one
+# program, since users try `--preset grid20 --n-step 1,3` first
+launch g20-grid20-nstep --preset grid20 --is-weights tier --seeds "$SEEDS" --n-step 1,3
 launch g20-grid20-lr-loss --preset grid20 --is-weights tier --seeds "$BEST_SEEDS" --lr 1e-3,3e-4 --loss squared,huber
 wait
 for f in "$R"/*.out; do
