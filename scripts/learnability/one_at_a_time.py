@@ -48,16 +48,26 @@ ARMS = (
     # The same base and 3-step change as one program on the CPU (another device: compared only with each other).
     ("CPU: base, 1-step returns", "g20-base-nstep-cpu", dict(n_step=1)),
     ("CPU: base + 3-step returns", "g20-base-nstep-cpu", dict(n_step=3)),
+    # grid20 at 1- and 3-step returns as one program (its 1-step arm repeats grid20 at 5 seeds)
+    ("grid20, 1-step returns (n-step program)", "g20-grid20-nstep", dict(n_step=1)),
+    ("grid20 + 3-step returns", "g20-grid20-nstep", dict(n_step=3)),
 )
-TABLE2, BASE, GRID20, CPU_BASE = ARMS[0][0], ARMS[1][0], ARMS[9][0], ARMS[13][0]
+TABLE2, BASE, GRID20, CPU_BASE, GRID20_NSTEP = (ARMS[i][0] for i in (0, 1, 9, 13, 15))
 # Each single change and the arm it is made on; one Holm family per scheme and start arm.
 CHANGES = (
     ("8 envs per agent", TABLE2, BASE),
     *((name.removeprefix("base + "), BASE, name) for name, *_ in ARMS[2:9]),
     *((name.removeprefix("grid20 + "), GRID20, name) for name, *_ in ARMS[10:13]),
     ("3-step returns", CPU_BASE, ARMS[14][0]),
+    ("3-step returns", GRID20_NSTEP, ARMS[16][0]),
 )
-START_LABELS = {TABLE2: "Table 2", BASE: "base", GRID20: "grid20", CPU_BASE: "base (CPU)"}
+START_LABELS = {
+    TABLE2: "Table 2",
+    BASE: "base",
+    GRID20: "grid20",
+    CPU_BASE: "base (CPU)",
+    GRID20_NSTEP: "grid20 (n-step program)",
+}
 
 
 def _matches(row: dict, settings: dict) -> bool:
@@ -199,11 +209,8 @@ def tables(data: dict) -> str:
             x, y = np.asarray(a[budget]), np.asarray(b[budget])
             diff, lo, hi = stats.mean_difference_ci(x, y)
             rows.append([change, start, budget, y.mean(), x.mean(), diff, lo, hi, stats.welch_t(x, y)[1]])
-        for start in (
-            BASE,
-            GRID20,
-            CPU_BASE,
-        ):  # a family per start arm (Table 2 -> base counts with the base's)
+        # a family per start arm (Table 2 -> base counts with the base's)
+        for start in (BASE, GRID20, CPU_BASE, GRID20_NSTEP):
             family = [r for r in rows if (r[1] == start) or (start == BASE and r[1] == TABLE2)]
             for r, p_holm in zip(family, stats.holm([r[8] for r in family]), strict=True):
                 r.append(p_holm)
@@ -233,7 +240,8 @@ def figure(data: dict, path: Path) -> None:
             b = sorted(per)
             x = np.asarray(b) / 1e3
             mean = [np.mean(per[k]) for k in b]
-            dash = "-" if i < 9 else "--" if i < 13 else ":"  # base family, grid20 family, the CPU program
+            # the base family, the grid20 family, the CPU program, grid20's n-step program
+            dash = "-" if i < 9 else "--" if i < 13 else ":" if i < 15 else "-."
             style = dict(color=colors(i), linestyle=dash, marker="o", markersize=3)
             ax.plot(x, mean, label=arm, **style)
             ax.fill_between(
