@@ -49,6 +49,10 @@ launch g20-base-nstep3 "${base[@]}" --seeds "$SEEDS" --n-step 3
 # If the behaviour policy's turning costs (lambda2 0.5 a turn) make continuing look worse than a collision's
 # -10, ending the episode becomes the greedy choice; without the turn penalty or with a dearer collision it
 # should not. One program: n-step {1, 3} x lambda2 {0.5, 0} x r_collision {-10, -50}.
+# Which of grid20's settings lets 3-step agents recover (they do on grid20, not on the base): one at a time
+launch g20-base-nstep3-buffer100k "${base[@]}" --seeds "$SEEDS" --n-step 3 --buffer 100000
+launch g20-base-nstep3-sync500 "${base[@]}" --seeds "$SEEDS" --n-step 3 --target-update 500
+launch g20-base-nstep3-eps0.9995 "${base[@]}" --seeds "$SEEDS" --n-step 3 --eps-decay 0.9995
 launch g20-base-nstep-reward "${base[@]}" --seeds "$SEEDS" --n-step 1,3 --lambda2 0.5,0 --r-collision=-10,-50
 # 3-step returns on the combination itself (grid20: 100k buffer, sync 500, epsilon 0.9995), 1- and 3-step in one
 # program, since users try `--preset grid20 --n-step 1,3` first
