@@ -51,8 +51,12 @@ ARMS = (
     # grid20 at 1- and 3-step returns as one program (its 1-step arm repeats grid20 at 5 seeds)
     ("grid20, 1-step returns (n-step program)", "g20-grid20-nstep", dict(n_step=1)),
     ("grid20 + 3-step returns", "g20-grid20-nstep", dict(n_step=3)),
+    # which of grid20's settings lets 3-step agents recover: one at a time on top of the base's 3-step arm
+    ("base + 3-step + 100k buffer", "g20-base-nstep3-buffer100k", {}),
+    ("base + 3-step + target sync 500", "g20-base-nstep3-sync500", {}),
+    ("base + 3-step + epsilon decay 0.9995", "g20-base-nstep3-eps0.9995", {}),
 )
-TABLE2, BASE, GRID20, CPU_BASE, GRID20_NSTEP = (ARMS[i][0] for i in (0, 1, 9, 13, 15))
+TABLE2, BASE, NSTEP3, GRID20, CPU_BASE, GRID20_NSTEP = (ARMS[i][0] for i in (0, 1, 8, 9, 13, 15))
 # Each single change and the arm it is made on; one Holm family per scheme and start arm.
 CHANGES = (
     ("8 envs per agent", TABLE2, BASE),
@@ -60,6 +64,7 @@ CHANGES = (
     *((name.removeprefix("grid20 + "), GRID20, name) for name, *_ in ARMS[10:13]),
     ("3-step returns", CPU_BASE, ARMS[14][0]),
     ("3-step returns", GRID20_NSTEP, ARMS[16][0]),
+    *((name.removeprefix("base + 3-step + "), NSTEP3, name) for name, *_ in ARMS[17:20]),
 )
 START_LABELS = {
     TABLE2: "Table 2",
@@ -67,6 +72,7 @@ START_LABELS = {
     GRID20: "grid20",
     CPU_BASE: "base (CPU)",
     GRID20_NSTEP: "grid20 (n-step program)",
+    NSTEP3: "base + 3-step",
 }
 
 
@@ -210,7 +216,7 @@ def tables(data: dict) -> str:
             diff, lo, hi = stats.mean_difference_ci(x, y)
             rows.append([change, start, budget, y.mean(), x.mean(), diff, lo, hi, stats.welch_t(x, y)[1]])
         # a family per start arm (Table 2 -> base counts with the base's)
-        for start in (BASE, GRID20, CPU_BASE, GRID20_NSTEP):
+        for start in (BASE, GRID20, CPU_BASE, GRID20_NSTEP, NSTEP3):
             family = [r for r in rows if (r[1] == start) or (start == BASE and r[1] == TABLE2)]
             for r, p_holm in zip(family, stats.holm([r[8] for r in family]), strict=True):
                 r.append(p_holm)
@@ -240,8 +246,8 @@ def figure(data: dict, path: Path) -> None:
             b = sorted(per)
             x = np.asarray(b) / 1e3
             mean = [np.mean(per[k]) for k in b]
-            # the base family, the grid20 family, the CPU program, grid20's n-step program
-            dash = "-" if i < 9 else "--" if i < 13 else ":" if i < 15 else "-."
+            # the base family, the grid20 family, the CPU program, grid20's n-step program, 3-step + one setting
+            dash = "-" if i < 9 else "--" if i < 13 else ":" if i < 15 else "-." if i < 17 else (0, (1, 3))
             style = dict(color=colors(i), linestyle=dash, marker="o", markersize=3)
             ax.plot(x, mean, label=arm, **style)
             ax.fill_between(
