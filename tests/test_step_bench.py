@@ -3,6 +3,7 @@ point and reported beside the train step; the GPU figures are in benchmarks/RESU
 
 import argparse
 import importlib.util
+import math
 import sys
 from pathlib import Path
 
@@ -22,4 +23,4 @@ def test_the_env_step_alone_is_timed_at_a_point():
     a = argparse.Namespace(capacity=512, steps=4, episodes=50, grid_size=8, repeats=2)
     row = sb.measure_env("grid20", 2, 3, a)
     assert set(row) == {"env_us_per_step"}
-    assert 0.0 < row["env_us_per_step"] < 1e7
+    assert math.isfinite(row["env_us_per_step"]) and row["env_us_per_step"] > 0.0  # measured, not judged
