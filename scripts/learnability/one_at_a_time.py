@@ -18,6 +18,7 @@ import argparse
 import collections
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,55 +26,68 @@ from sspdqn_jax.analysis import runs, stats
 from sspdqn_jax.analysis.style import SHORT_NAMES, atomic_savefig
 from sspdqn_jax.run.io import atomic_write_text
 
-# (arm, folder, settings): the agents of the folder whose sweep values equal `settings` (empty: all of them).
-# The base is Table 2 with 8 envs per agent.
+
+class Arm(NamedTuple):
+    """One arm of the map: the agents of `folder` whose sweep values equal `settings` (empty: all of them)."""
+
+    name: str
+    folder: str
+    settings: dict
+    group: str  # the program family it belongs to (its line style in the figure)
+    start: str | None = None  # the arm it changes one setting of (None: a starting point)
+    change: str | None = None  # that change, as the tables name it
+    short: str | None = None  # how the tables name it as a start arm
+
+
+# The base is Table 2 with 8 envs per agent; each arm with a `start` is one change made on it.
 ARMS = (
-    ("Table 2 (1 env per agent)", "g20-table2", {}),
-    ("base: Table 2, 8 envs per agent", "g20-base-lr-loss", dict(lr=1e-3, loss="squared")),
-    ("base + 100k buffer", "g20-base-buffer100k", {}),
-    ("base + target sync 500", "g20-base-sync500", {}),
-    ("base + epsilon decay 0.9995", "g20-base-eps0.9995", {}),
-    ("base + lr 3e-4", "g20-base-lr-loss", dict(lr=3e-4, loss="squared")),
-    ("base + Huber loss", "g20-base-lr-loss", dict(lr=1e-3, loss="huber")),
-    ("base + lr 3e-4 + Huber", "g20-base-lr-loss", dict(lr=3e-4, loss="huber")),
-    ("base + 3-step returns", "g20-base-nstep3", {}),
-    (
-        "grid20 (base + 100k buffer, sync 500, epsilon 0.9995)",
-        "g20-grid20-lr-loss",
-        dict(lr=1e-3, loss="squared"),
-    ),
-    ("grid20 + lr 3e-4", "g20-grid20-lr-loss", dict(lr=3e-4, loss="squared")),
-    ("grid20 + Huber loss", "g20-grid20-lr-loss", dict(lr=1e-3, loss="huber")),
-    ("grid20 + lr 3e-4 + Huber", "g20-grid20-lr-loss", dict(lr=3e-4, loss="huber")),
+    Arm("Table 2 (1 env per agent)", "g20-table2", {}, "base", short="Table 2"),
+    Arm("base: Table 2, 8 envs per agent", "g20-base-lr-loss", dict(lr=1e-3, loss="squared"), "base",
+        start="Table 2 (1 env per agent)", change="8 envs per agent", short="base"),
+    *(Arm(f"base + {change}", folder, settings, "base", start="base: Table 2, 8 envs per agent", change=change)
+      for change, folder, settings in (
+          ("100k buffer", "g20-base-buffer100k", {}),
+          ("target sync 500", "g20-base-sync500", {}),
+          ("epsilon decay 0.9995", "g20-base-eps0.9995", {}),
+          ("lr 3e-4", "g20-base-lr-loss", dict(lr=3e-4, loss="squared")),
+          ("Huber loss", "g20-base-lr-loss", dict(lr=1e-3, loss="huber")),
+          ("lr 3e-4 + Huber", "g20-base-lr-loss", dict(lr=3e-4, loss="huber")),
+      )),
+    Arm("base + 3-step returns", "g20-base-nstep3", {}, "base", start="base: Table 2, 8 envs per agent",
+        change="3-step returns", short="base + 3-step"),
+    Arm("grid20 (base + 100k buffer, sync 500, epsilon 0.9995)", "g20-grid20-lr-loss",
+        dict(lr=1e-3, loss="squared"), "grid20", short="grid20"),
+    *(Arm(f"grid20 + {change}", "g20-grid20-lr-loss", settings, "grid20",
+          start="grid20 (base + 100k buffer, sync 500, epsilon 0.9995)", change=change)
+      for change, settings in (
+          ("lr 3e-4", dict(lr=3e-4, loss="squared")),
+          ("Huber loss", dict(lr=1e-3, loss="huber")),
+          ("lr 3e-4 + Huber", dict(lr=3e-4, loss="huber")),
+      )),
     # The same base and 3-step change as one program on the CPU (another device: compared only with each other).
-    ("CPU: base, 1-step returns", "g20-base-nstep-cpu", dict(n_step=1)),
-    ("CPU: base + 3-step returns", "g20-base-nstep-cpu", dict(n_step=3)),
+    Arm("CPU: base, 1-step returns", "g20-base-nstep-cpu", dict(n_step=1), "cpu", short="base (CPU)"),
+    Arm("CPU: base + 3-step returns", "g20-base-nstep-cpu", dict(n_step=3), "cpu",
+        start="CPU: base, 1-step returns", change="3-step returns"),
     # grid20 at 1- and 3-step returns as one program (its 1-step arm repeats grid20 at 5 seeds)
-    ("grid20, 1-step returns (n-step program)", "g20-grid20-nstep", dict(n_step=1)),
-    ("grid20 + 3-step returns", "g20-grid20-nstep", dict(n_step=3)),
+    Arm("grid20, 1-step returns (n-step program)", "g20-grid20-nstep", dict(n_step=1), "grid20 n-step",
+        short="grid20 (n-step program)"),
+    Arm("grid20 + 3-step returns", "g20-grid20-nstep", dict(n_step=3), "grid20 n-step",
+        start="grid20, 1-step returns (n-step program)", change="3-step returns"),
     # which of grid20's settings lets 3-step agents recover: one at a time on top of the base's 3-step arm
-    ("base + 3-step + 100k buffer", "g20-base-nstep3-buffer100k", {}),
-    ("base + 3-step + target sync 500", "g20-base-nstep3-sync500", {}),
-    ("base + 3-step + epsilon decay 0.9995", "g20-base-nstep3-eps0.9995", {}),
-)
-TABLE2, BASE, NSTEP3, GRID20, CPU_BASE, GRID20_NSTEP = (ARMS[i][0] for i in (0, 1, 8, 9, 13, 15))
-# Each single change and the arm it is made on; one Holm family per scheme and start arm.
-CHANGES = (
-    ("8 envs per agent", TABLE2, BASE),
-    *((name.removeprefix("base + "), BASE, name) for name, *_ in ARMS[2:9]),
-    *((name.removeprefix("grid20 + "), GRID20, name) for name, *_ in ARMS[10:13]),
-    ("3-step returns", CPU_BASE, ARMS[14][0]),
-    ("3-step returns", GRID20_NSTEP, ARMS[16][0]),
-    *((name.removeprefix("base + 3-step + "), NSTEP3, name) for name, *_ in ARMS[17:20]),
-)
-START_LABELS = {
-    TABLE2: "Table 2",
-    BASE: "base",
-    GRID20: "grid20",
-    CPU_BASE: "base (CPU)",
-    GRID20_NSTEP: "grid20 (n-step program)",
-    NSTEP3: "base + 3-step",
-}
+    *(Arm(f"base + 3-step + {change}", folder, {}, "3-step + one", start="base + 3-step returns", change=change)
+      for change, folder in (
+          ("100k buffer", "g20-base-nstep3-buffer100k"),
+          ("target sync 500", "g20-base-nstep3-sync500"),
+          ("epsilon decay 0.9995", "g20-base-nstep3-eps0.9995"),
+      )),
+)  # fmt: skip
+LINESTYLES = {"base": "-", "grid20": "--", "cpu": ":", "grid20 n-step": "-.", "3-step + one": (0, (1, 3))}
+SHORT = {a.name: a.short for a in ARMS if a.short}
+
+
+def family(arm: Arm) -> str:
+    """The start arm that names the Holm family of `arm`'s change (Table 2 -> base counts with the base's)."""
+    return ARMS[1].name if arm.start == ARMS[0].name else arm.start
 
 
 def _matches(row: dict, settings: dict) -> bool:
@@ -83,7 +97,7 @@ def _matches(row: dict, settings: dict) -> bool:
 def load(root: Path) -> dict:
     """{(arm, variant): {budget: [success per agent, %]}}, the arms of ARMS found under root."""
     out = collections.defaultdict(lambda: collections.defaultdict(list))
-    for arm, folder, settings in ARMS:
+    for arm, folder, settings, *_ in ARMS:
         if not (root / folder / "budget_evals.json").is_file():
             continue
         for r in runs.load_budget_evals(root / folder):
@@ -96,7 +110,7 @@ def load(root: Path) -> dict:
 def load_test_epsilons(root: Path) -> dict:
     """{(arm, variant): (test epsilons, success per epsilon: greedy first, %)} of the final test (eval.npz)."""
     out = {}
-    for arm, folder, settings in ARMS:
+    for arm, folder, settings, *_ in ARMS:
         run = root / folder
         if not (run / "eval.npz").is_file():
             continue
@@ -206,24 +220,24 @@ def tables(data: dict) -> str:
             "| Change | From | Budget | From (%) | With it (%) | Difference [95% CI] | Welch p | Holm p |"
         )
         lines.append("|---|---|---:|---:|---:|---|---:|---:|")
-        rows = []
-        for change, start, arm in CHANGES:
-            a, b = data.get((arm, variant)), data.get((start, variant))
-            if not a or not b:
+        rows = []  # [change, start, budget, start mean, arm mean, diff, lo, hi, p, family]
+        for arm in ARMS:
+            a, b = data.get((arm.name, variant)), data.get((arm.start, variant))
+            if arm.start is None or not a or not b:
                 continue
             budget = max(set(a) & set(b))
             x, y = np.asarray(a[budget]), np.asarray(b[budget])
             diff, lo, hi = stats.mean_difference_ci(x, y)
-            rows.append([change, start, budget, y.mean(), x.mean(), diff, lo, hi, stats.welch_t(x, y)[1]])
-        # a family per start arm (Table 2 -> base counts with the base's)
-        for start in (BASE, GRID20, CPU_BASE, GRID20_NSTEP, NSTEP3):
-            family = [r for r in rows if (r[1] == start) or (start == BASE and r[1] == TABLE2)]
-            for r, p_holm in zip(family, stats.holm([r[8] for r in family]), strict=True):
-                r.append(p_holm)
-        for change, start, budget, y, x, diff, lo, hi, p, p_holm in rows:
+            p = stats.welch_t(x, y)[1]
+            rows.append([arm.change, arm.start, budget, y.mean(), x.mean(), diff, lo, hi, p, family(arm)])
+        p_holm = {}  # one Holm family per scheme and start arm
+        for fam in dict.fromkeys(r[9] for r in rows):
+            members = [i for i, r in enumerate(rows) if r[9] == fam]
+            p_holm |= dict(zip(members, stats.holm([rows[i][8] for i in members]), strict=True))
+        for i, (change, start, budget, y, x, diff, lo, hi, p, _) in enumerate(rows):
             lines.append(
-                f"| {change} | {START_LABELS[start]} | {_fmt_budget(budget)} | {y:.1f} | {x:.1f} | "
-                f"{diff:+.1f} [{lo:+.1f}, {hi:+.1f}] | {p:.2g} | {p_holm:.2g} |"
+                f"| {change} | {SHORT[start]} | {_fmt_budget(budget)} | {y:.1f} | {x:.1f} | "
+                f"{diff:+.1f} [{lo:+.1f}, {hi:+.1f}] | {p:.2g} | {p_holm[i]:.2g} |"
             )
         lines.append("")
     return "\n".join(lines)
@@ -239,17 +253,15 @@ def figure(data: dict, path: Path) -> None:
     colors = plt.get_cmap("tab20")  # every arm its own colour
     fig, axes = plt.subplots(1, len(variants), figsize=(6.2 * len(variants), 4.4), sharey=True, squeeze=False)
     for ax, variant in zip(axes[0], variants, strict=True):
-        for i, (arm, *_) in enumerate(ARMS):
-            per = data.get((arm, variant))
+        for i, arm in enumerate(ARMS):
+            per = data.get((arm.name, variant))
             if not per:
                 continue
             b = sorted(per)
             x = np.asarray(b) / 1e3
             mean = [np.mean(per[k]) for k in b]
-            # the base family, the grid20 family, the CPU program, grid20's n-step program, 3-step + one setting
-            dash = "-" if i < 9 else "--" if i < 13 else ":" if i < 15 else "-." if i < 17 else (0, (1, 3))
-            style = dict(color=colors(i), linestyle=dash, marker="o", markersize=3)
-            ax.plot(x, mean, label=arm, **style)
+            style = dict(color=colors(i), linestyle=LINESTYLES[arm.group], marker="o", markersize=3)
+            ax.plot(x, mean, label=arm.name, **style)
             ax.fill_between(
                 x, [min(per[k]) for k in b], [max(per[k]) for k in b], color=style["color"], alpha=0.08
             )
