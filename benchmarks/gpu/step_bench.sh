@@ -13,31 +13,34 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $O/gpu.tx
 python -c "import jax; print(jax.__version__, jax.devices())" >> $O/gpu.txt 2>&1
 SB="python benchmarks/gpu/step_bench.py --out $O"
 run() { name=$1; t=$2; shift 2; echo "== $name ($t s): $*"; timeout $t "$@" 2>&1 | tee $O/$name.log | grep -v '^ ' ; }
+# The precision's effect on results: one command at --precision default and bf16 side by side on the card (DQN
+# and SS-PER-DQN eq. (5), evaluated greedily at 100k and 200k env steps; preallocation off, since two processes
+# share the card). pair DIR NAME TIMEOUT TIME_LIMIT FLAGS...: the runs $O/DIR/NAME with PREC in NAME replaced by
+# each precision, their output in $O/DIR-NAME.log
+pair() {
+  local dir=$1 name=$2 t=$3 limit=$4; shift 4
+  for p in default bf16; do
+    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout $t python train.py "$@" --precision $p --env-steps 200000 \
+      --variants dqn,ss_per --is-weights tier --eval-budgets 100000,200000 --time-limit $limit --no-progress \
+      --no-tensorboard --no-figures --no-compile-cache --checkpoint-seconds 100000 --out $O/$dir \
+      --run-name ${name/PREC/$p} > $O/$dir-${name/PREC/$p}.log 2>&1 &
+  done
+  wait
+  for p in default bf16; do tail -n 4 $O/$dir-${name/PREC/$p}.log; done
+}
 if [ "${1:-grid}" = left ]; then
   # What the first grid call left: the dropped-writes fix before / after on the card, and the precision pair at
   # 20 seeds (each scheme and precision one program, side by side)
   run ab_select 150 python benchmarks/ab_step_select.py --agents 100 --n-envs 8 --capacity 100000 --steps 50 --rounds 3
-  for p in default bf16; do
-    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout 330 python train.py --preset grid20 --precision $p --env-steps 200000 --seeds 20 --variants dqn,ss_per \
-      --is-weights tier --eval-budgets 100000,200000 --time-limit 280 --no-progress --no-tensorboard --no-figures --no-compile-cache \
-      --checkpoint-seconds 100000 --out $O/prec20 --run-name g20-$p-20seeds > $O/prec20-$p.log 2>&1 &
-  done
-  wait
-  for p in default bf16; do tail -n 4 $O/prec20-$p.log; rm -rf $O/prec20/g20-$p-20seeds/checkpoints $O/prec20/g20-$p-20seeds/policies; done
+  pair prec20 g20-PREC-20seeds 330 280 --preset grid20 --seeds 20
 elif [ "${1:-grid}" = env ]; then
   # the env step's share of the train step, timed alone beside it at each point (lidar8: MJX; grid20)
   run lidar_env 250 $SB --env lidar --tag env-share --points 1x1,20x8,200x8,500x8 --env-time --budget-s 200
   run grid_env 120 $SB --tag env-share --points 1x1,500x8 --env-time --budget-s 90
 elif [ "${1:-grid}" = lidar ]; then
   run lidar 170 $SB --env lidar --tag base --precisions default,bf16 --points 1x1,200x8,20x8,500x8 --budget-s 150
-  # lidar8's precision pair: 20 seeds x (dqn, ss_per eq. (5)), default and bf16 side by side, shaped reward
-  for p in default bf16; do
-    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout 330 python train.py --preset lidar8 --precision $p --env-steps 200000 --seeds 20 --variants dqn,ss_per \
-      --is-weights tier --eval-budgets 100000,200000 --chunk-steps 2000 --time-limit 280 --no-progress --no-tensorboard \
-      --no-figures --no-compile-cache --checkpoint-seconds 100000 --out $O/prec20 --run-name l8-$p-20seeds > $O/prec20-l8-$p.log 2>&1 &
-  done
-  wait
-  for p in default bf16; do tail -n 4 $O/prec20-l8-$p.log; done
+  # lidar8's precision pair at 20 seeds
+  pair prec20 l8-PREC-20seeds 330 280 --preset lidar8 --seeds 20 --chunk-steps 2000
 else
   # 1. grid20 settings (100k buffer): every point at the default precision (the ones the goals name first),
   #    then bf16 and highest at three
@@ -51,13 +54,7 @@ else
   run ab_select 70 python benchmarks/ab_step_select.py --agents 100 --n-envs 8 --capacity 100000 --steps 50 --rounds 3
   # 4. the precision's effect on results: grid20, 10 seeds x (dqn, ss_per eq. (5)), default and bf16 side by
   #    side, every agent evaluated greedily at the same env-step budgets (20 seeds at 300k did not fit 110 s)
-  for p in default bf16; do
-    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout 200 python train.py --preset grid20 --precision $p --env-steps 200000 --seeds 10 --variants dqn,ss_per \
-      --is-weights tier --eval-budgets 100000,200000 --time-limit 150 --no-progress --no-tensorboard --no-figures --no-compile-cache \
-      --checkpoint-seconds 100000 --out $O/prec --run-name g20-$p > $O/prec-$p.log 2>&1 &
-  done
-  wait
-  for p in default bf16; do tail -n 4 $O/prec-$p.log; rm -rf $O/prec/g20-$p/checkpoints $O/prec/g20-$p/policies; done
+  pair prec g20-PREC 200 150 --preset grid20 --seeds 10
 fi
 # a call brings back files under 16 MiB: the run folders keep what the tables read (eval, budgets, summary)
 find $O -path '*/prec*/*' \( -name checkpoints -o -name policies \) -prune -exec rm -rf {} + 2>/dev/null
