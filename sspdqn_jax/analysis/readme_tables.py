@@ -20,6 +20,8 @@ import json
 import re
 from pathlib import Path
 
+from sspdqn_jax.analysis import runs
+
 MARKER = re.compile(
     r"<!-- claims:(?P<name>[\w.-]+) begin (?P<kind>\w+)(?P<columns>(?: [\w.]+=[\w./-]+)+) -->\n"
     r"(?P<body>.*?)"
@@ -27,13 +29,13 @@ MARKER = re.compile(
     re.DOTALL,
 )
 COMPARISONS = ("shaped", "sparse", "paper assignment")
-SCHEMES = ("dqn", "per", "ss", "ss_per", "ss_per+global-is")
+SCHEMES = ("dqn", "per", "ss", "ss_per", runs.GLOBAL_IS)
 SCHEME_NAMES = {
     "dqn": "DQN",
     "per": "PER-DQN",
     "ss": "SS-DQN",
     "ss_per": "SS-PER-DQN, eq. (5)",
-    "ss_per+global-is": "SS-PER-DQN, global IS",
+    runs.GLOBAL_IS: "SS-PER-DQN, global IS",
 }
 
 
@@ -158,7 +160,7 @@ def budgets_table(columns: list[tuple[str, list[dict]]], metric: str = "success_
     """Each scheme's greedy score at every env-step budget of a run folder (its `budget_evals.json`: every
     agent at the same budgets, on the same held-out episodes), IQM [95% bootstrap CI] over seeds: success (%)
     or the return. PER-DQN at global IS weights is PER-DQN (one flat pool), so it is listed once."""
-    from sspdqn_jax.analysis import runs, stats
+    from sspdqn_jax.analysis import stats
 
     scale = 100.0 if metric == "success_rate" else 1.0
     cells, heads = {}, []
