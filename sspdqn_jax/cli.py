@@ -253,9 +253,13 @@ def run_cli(argv=None):
     if config.run_name:
         checks.check_names(Path(config.out) / config.run_name, "--run-name")
     from sspdqn_jax.agents import tasks
+    from sspdqn_jax.run import interrupts
 
-    tasks.check_available(config.env)  # a missing extra is bad input too, found before JAX loads
-    from sspdqn_jax import api  # imports JAX
+    # JAX's extension modules (nanobind) build Python enums while they load and cannot unwind an exception
+    # raised there: a signal during the import would abort the process. It is held until the import is done.
+    with interrupts.deferred():
+        tasks.check_available(config.env)  # a missing extra is bad input too, found before JAX loads
+        from sspdqn_jax import api  # imports JAX
 
     return api.run(config, **options)
 

@@ -325,3 +325,31 @@ def test_the_resume_line_is_shell_quoted(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(runner, "_run", terminated)
     assert cli.train_main([*TINY, *SHORT, "--out", str(tmp_path), "--run-name", "my run"]) == 143
+
+
+def test_a_signal_while_jax_loads_is_held_until_the_import_is_done(tmp_path, monkeypatch):
+    """JAX's extension modules cannot unwind an exception raised while they load (a signal there aborted the
+    process, exit -6): the command line holds SIGINT / SIGTERM over the env check and the JAX import, then
+    raises it, before the run starts."""
+    from sspdqn_jax import api
+    from sspdqn_jax.agents import tasks
+    from sspdqn_jax.run import interrupts
+
+    reached, started = [], []
+
+    def signal_during_the_imports(env):
+        os.kill(os.getpid(), signal.SIGTERM)
+        reached.append(env)  # without the hold, the handler raises before this line
+
+    monkeypatch.setattr(tasks, "check_available", signal_during_the_imports)
+    monkeypatch.setattr(api, "run", lambda *a, **k: started.append(a))
+    previous = {s: signal.getsignal(s) for s in interrupts.SIGNALS}
+    interrupts.install()
+    try:
+        with pytest.raises(interrupts.Interrupted) as e:
+            cli.run_cli([*TINY, "--out", str(tmp_path), "--run-name", "held"])
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    assert e.value.signum == signal.SIGTERM
+    assert reached and not started
